@@ -226,12 +226,26 @@ def _gradients(gray: np.ndarray, s: WheelLegSettings) -> tuple[np.ndarray, np.nd
     return dx, dy
 
 
+# The morphological merging and the contours run on a pooled edge map at half resolution: the close
+# bridges gaps of a few pixels and the contours only propose candidates (the bands, their axes and the
+# interface are measured on the full-resolution image afterwards). A pooled pixel is an edge when at
+# least 2 of its 2x2 pixels are, and the close keeps its reach (half the iterations at twice the pixel
+# size): of the pooling rules tried this is closest to pooling the full-resolution close (any-of-4
+# fattens the blobs, and gravel then merges with the leg). The grey image itself is not downscaled:
+# the stripes' period is a few pixels and would alias away, and Canny needs the stripes.
+MERGE_POOL = 2
+
+
 def _merge(grad: tuple[np.ndarray, np.ndarray], s: WheelLegSettings, scale: float) -> tuple[np.ndarray, np.ndarray]:
     """Canny (on the precomputed gradients: the same edges as cv2.Canny on the blurred image) and the
-    morphological merging."""
+    morphological merging at 1 / MERGE_POOL resolution (see above)."""
     edges = cv2.Canny(grad[0], grad[1], s.canny_lower * scale, s.canny_upper * scale)
+    k = MERGE_POOL
+    h, w = edges.shape[0] // k, edges.shape[1] // k
+    pooled = cv2.resize(edges[:h * k, :w * k], (w, h), interpolation=cv2.INTER_AREA)
+    _, pooled = cv2.threshold(pooled, 255 * 1.5 / (k * k), 255, cv2.THRESH_BINARY)  # >= 2 edge pixels
     kern = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (s.morph_kernel_px, s.morph_kernel_px))
-    merged = cv2.morphologyEx(edges, cv2.MORPH_CLOSE, kern, iterations=s.morph_iterations)
+    merged = cv2.morphologyEx(pooled, cv2.MORPH_CLOSE, kern, iterations=max(1, round(s.morph_iterations / k)))
     return edges, merged
 
 
@@ -423,19 +437,27 @@ def detect(img: np.ndarray, period_px: float, band_px: float, hub_px: tuple[floa
     gray = to_gray(img)
     x0, y0, x1, y1 = roi if roi is not None else (0, 0, gray.shape[1], gray.shape[0])
     sub = gray[y0:y1, x0:x1]
-    hub_sub = None if hub_px is None else (hub_px[0] - x0, hub_px[1] - y0)
+    k = MERGE_POOL
+    pool_offset = np.array([x0 + 0.5 * (k - 1), y0 + 0.5 * (k - 1)], np.float32)
+    hub_pool = None if hub_px is None else ((hub_px[0] - pool_offset[0]) / k, (hub_px[1] - pool_offset[1]) / k)
     last: Detection | None = None
     grad = _gradients(sub, settings)
     for scale in settings.threshold_cascade:
         edges, merged = _merge(grad, settings, scale)
-        cut = _cut_hub(merged, hub_sub, hub_cut_px, band_px)
-        contours, _ = cv2.findContours(cut, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE, offset=(x0, y0))
+        cut = _cut_hub(merged, hub_pool, None if hub_cut_px is None else hub_cut_px / k, band_px / k)
+        pooled_contours, _ = cv2.findContours(cut, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+        contours = []
         sides = []
-        for c in contours:
+        for cp in pooled_contours:
             # A blob whose long side reaches min_side_length_px has a closed 8-connected outline of at
             # least 2 x that / sqrt(2) points: shorter contours (gravel, specks) cannot be leg sides.
-            if len(c) < settings.min_side_length_px:
+            if len(cp) < settings.min_side_length_px / k:
+                if keep_images:
+                    contours.append(cp.astype(np.float32) * k + pool_offset)
                 continue
+            c = cp.astype(np.float32) * k + pool_offset  # pooled pixel centres in full-resolution pixels
+            if keep_images:
+                contours.append(c)
             blob = _blob_axis(c, hub_px, band_px, settings, down_rad, max_from_down_rad + math.radians(5))
             if blob is None:
                 continue
@@ -449,8 +471,10 @@ def detect(img: np.ndarray, period_px: float, band_px: float, hub_px: tuple[floa
                      if abs(abs(float((hub - sd.p0) @ sd.n)) - 0.5 * separation_px) <= 0.6 * band_px]
         sides = _join_collinear(sides, band_px)
         legs = _pair(sides, band_px, separation_px)
+        if keep_images:
+            merged = cv2.resize(merged, (merged.shape[1] * k, merged.shape[0] * k), interpolation=cv2.INTER_NEAREST)
         last = Detection(edges if keep_images else np.empty(0), merged if keep_images else np.empty(0),
-                         list(contours) if keep_images else [], sides, legs, scale, gray)
+                         contours, sides, legs, scale, gray)
         if legs and (down_rad is None or any(abs(_wrap(lg.angle_rad - down_rad)) <= max_from_down_rad
                                              for lg in legs)):
             return last
@@ -502,7 +526,7 @@ def spoke_search(gray: np.ndarray, hub_px: tuple[float, float], separation_px: f
     sides = []
     for lam in (-0.5 * separation_px, 0.5 * separation_px):
         sd = Side(hub + lam * n, d.copy(), n.copy(), (rho_px[0], rho_px[1]), band_px * (rho_px[1] - rho_px[0]),
-                  float(sf[j]), np.empty((0, 1, 2), np.int32))
+                  float(sf[j]), np.empty((0, 1, 2), np.float32))
         sd.lat_edges = (-0.5 * band_px, 0.5 * band_px)
         if _refine_axis(gray, sd, period_px, band_px):
             sides.append(sd)
@@ -1020,21 +1044,25 @@ def measure(img: np.ndarray | None, cal: WheelLegCalibration | None, leg_angle_d
     return R.VisionResult(meth, max(0.0, raw), round(q, 3), None, extra=extra)
 
 
+def _int_contour(c: np.ndarray) -> np.ndarray:
+    return np.round(c).astype(np.int32).reshape(-1, 1, 2)
+
+
 def _debug_pictures(out: dict[str, np.ndarray], img: np.ndarray, det: Detection, sel: Any) -> None:
     if sel is None:
         out["edges"] = det.edges
         out["merged"] = det.merged
         vis = img.copy() if img.ndim == 3 else cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
-        cv2.drawContours(vis, det.contours, -1, (0, 200, 255), 1)
+        cv2.drawContours(vis, [_int_contour(c) for c in det.contours], -1, (0, 200, 255), 1)
         for sd in det.sides:
-            cv2.drawContours(vis, [sd.contour], -1, (0, 255, 0), 2)
+            cv2.drawContours(vis, [_int_contour(sd.contour)], -1, (0, 255, 0), 2)
         out["contours"] = vis
         return
     leg, located, y0, row = sel
     vis = img.copy() if img.ndim == 3 else cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
     w = vis.shape[1]
     for sd in leg.sides:
-        cv2.drawContours(vis, [sd.contour], -1, (0, 255, 0), 1)
+        cv2.drawContours(vis, [_int_contour(sd.contour)], -1, (0, 255, 0), 1)
     for sd in located:
         if sd.interface_px:
             u, v = sd.interface_px
