@@ -482,6 +482,20 @@ def detect(img: np.ndarray, period_px: float, band_px: float, hub_px: tuple[floa
     return last
 
 
+SPOKE_COARSE_DEG = 2.0
+SPOKE_FINE_DEG = 0.2
+
+
+def _row_medians(a: np.ndarray) -> np.ndarray:
+    """np.median(a, axis=1) (the mean of the two middle values for an even count), by one partition."""
+    n = a.shape[1]
+    h = n // 2
+    if n % 2:
+        return np.partition(a, h, axis=1)[:, h]
+    p = np.partition(a, (h - 1, h), axis=1)
+    return 0.5 * (p[:, h - 1] + p[:, h])
+
+
 def spoke_search(gray: np.ndarray, hub_px: tuple[float, float], separation_px: float, band_px: float,
                  period_px: float, rho_px: tuple[float, float], down_rad: float, half_range_rad: float,
                  min_modulation: float) -> Leg | None:
@@ -493,17 +507,21 @@ def spoke_search(gray: np.ndarray, hub_px: tuple[float, float], separation_px: f
     hub = np.asarray(hub_px, np.float64)
     rho = np.arange(rho_px[0], rho_px[1], step)
 
-    def scores(thetas: np.ndarray) -> np.ndarray:
-        c, s_ = np.cos(thetas)[:, None], np.sin(thetas)[:, None]
-        out = []
-        for lam in (-0.5 * separation_px, 0.5 * separation_px):
-            pu = hub[0] - rho[None, :] * s_ + lam * c
-            pv = hub[1] + rho[None, :] * c + lam * s_
-            mod = _modulation(_sample(gray, pu, pv), period_px, step, m)
-            out.append(np.median(mod[:, m:-m], axis=1))
-        return np.minimum(out[0], out[1])
+    lam = np.array([-0.5 * separation_px, 0.5 * separation_px])
 
-    coarse = down_rad + np.arange(-half_range_rad, half_range_rad + 1e-9, math.radians(1.0))
+    def scores(thetas: np.ndarray) -> np.ndarray:
+        # Both band lines of every angle in one sampling and one demodulation (rows: line, angle).
+        c, s_ = np.tile(np.cos(thetas), 2)[:, None], np.tile(np.sin(thetas), 2)[:, None]
+        lr = np.repeat(lam, thetas.size)[:, None]
+        pu = hub[0] - rho[None, :] * s_ + lr * c
+        pv = hub[1] + rho[None, :] * c + lr * s_
+        mod = _modulation(_sample(gray, pu, pv), period_px, step, m)
+        med = _row_medians(mod[:, m:-m])
+        return np.minimum(med[:thetas.size], med[thetas.size:])
+
+    # Coarse angles every 2 deg (a band line stays inside its band over most of rho_px within about
+    # +-2 deg), then +-2 deg around the chosen peak every 0.2 deg, sub-step by a parabola.
+    coarse = down_rad + np.arange(-half_range_rad, half_range_rad + 1e-9, math.radians(SPOKE_COARSE_DEG))
     sc = scores(coarse)
     best = float(sc.max())
     if best < min_modulation:
@@ -513,14 +531,15 @@ def spoke_search(gray: np.ndarray, hub_px: tuple[float, float], separation_px: f
     peaks = [i for i in range(sc.size) if sc[i] >= thr and (i == 0 or sc[i] >= sc[i - 1])
              and (i == sc.size - 1 or sc[i] >= sc[i + 1])]
     k = min(peaks, key=lambda i: abs(coarse[i] - down_rad))
-    fine = coarse[k] + np.radians(np.arange(-1.2, 1.21, 0.1))
+    fine_step = SPOKE_FINE_DEG
+    fine = coarse[k] + np.radians(np.arange(-SPOKE_COARSE_DEG, SPOKE_COARSE_DEG + 1e-6, fine_step))
     sf = scores(fine)
     j = int(np.argmax(sf))
     theta = float(fine[j])
     if 0 < j < sf.size - 1:
         den = sf[j - 1] - 2 * sf[j] + sf[j + 1]
         if den < 0:
-            theta += 0.5 * (sf[j - 1] - sf[j + 1]) / den * math.radians(0.1)
+            theta += 0.5 * (sf[j - 1] - sf[j + 1]) / den * math.radians(fine_step)
     d = np.array([-math.sin(theta), math.cos(theta)])
     n = np.array([math.cos(theta), math.sin(theta)])
     sides = []
