@@ -441,6 +441,8 @@ def detect(img: np.ndarray, period_px: float, band_px: float, hub_px: tuple[floa
     pool_offset = np.array([x0 + 0.5 * (k - 1), y0 + 0.5 * (k - 1)], np.float32)
     hub_pool = None if hub_px is None else ((hub_px[0] - pool_offset[0]) / k, (hub_px[1] - pool_offset[1]) / k)
     last: Detection | None = None
+    min_points = math.sqrt(2.0) * settings.min_side_length_px / k  # in pooled pixels
+    min_area = 0.5 * band_px * settings.min_side_length_px / (k * k)
     grad = _gradients(sub, settings)
     for scale in settings.threshold_cascade:
         edges, merged = _merge(grad, settings, scale)
@@ -450,8 +452,9 @@ def detect(img: np.ndarray, period_px: float, band_px: float, hub_px: tuple[floa
         sides = []
         for cp in pooled_contours:
             # A blob whose long side reaches min_side_length_px has a closed 8-connected outline of at
-            # least 2 x that / sqrt(2) points: shorter contours (gravel, specks) cannot be leg sides.
-            if len(cp) < settings.min_side_length_px / k:
+            # least 2 x that / sqrt(2) points, and a leg side has an area of at least half a band width
+            # times that: shorter or smaller contours (gravel, specks) cannot be leg sides.
+            if len(cp) < min_points or cv2.contourArea(cp) < min_area:
                 if keep_images:
                     contours.append(cp.astype(np.float32) * k + pool_offset)
                 continue
