@@ -28,6 +28,7 @@ COMMANDS: dict[str, str] = {
     "calibrate-traffic": "host.traffic.command:COMMAND",
     "report": "host.report:COMMAND",
     "vision": "host.vision.command:COMMAND",
+    "fusion": "host.fusion.command:COMMAND",
 }
 
 

@@ -1,6 +1,6 @@
 """Write a camera data set: PNG frames + one truth JSON sidecar (read back by host.sources.cameras).
 
-    python -m hil_sim.cameras.export --kind wheelleg --condition glare --n 20 --out DIR
+    python -m hil_sim.cameras.export --kind wheelleg --condition glare --n 20 --out DIR [--shape heave]
 
 Layout of DIR:
     frame_00000.png ...   8-bit BGR (wheelleg, rimmed) or 8-bit grey intensity (tof)
@@ -8,6 +8,11 @@ Layout of DIR:
     truth.json            {"format", "kind", "condition", "seed", "soil", "rate_hz", "camera": {...},
                            "depth_scale_mm", "frames": [{"index", "image", "depth", "capture_time_s",
                            "truth": {...}}]}
+    handcheck.csv         wheelleg only: the frames as a rover team's hand-checked frames, for
+                          `wheelsink fusion derive-gap` (host/fusion/derive_gap.py): image, theta_w_deg,
+                          pitch_deg, sinkage_mm from the truth (the foot's true depth, the stance leg's angle)
+    vision_calibration.json  wheelleg only: the VBDS calibration made from soil-free frames of this camera
+                          (as `wheelsink run` makes it)
 Frames are taken at the camera's rate (or --rate-hz) from the kind's default motion
 (hil_sim.cameras.drive), starting at --t0.
 """
@@ -32,7 +37,8 @@ DEPTH_SCALE_MM = 0.1
 
 
 def export(kind: str, condition: str, n: int, out: Path, seed: int = 0, soil: str | None = None,
-           rate_hz: float | None = None, t0_s: float = 0.0, drive_kwargs: dict[str, Any] | None = None) -> Path:
+           rate_hz: float | None = None, t0_s: float = 0.0, drive_kwargs: dict[str, Any] | None = None,
+           shape: str | None = None) -> Path:
     """Render n frames and write them with their truth; returns the sidecar path."""
     if n < 1:
         raise ValueError("n must be >= 1")
@@ -41,6 +47,12 @@ def export(kind: str, condition: str, n: int, out: Path, seed: int = 0, soil: st
         if kind == "tof":
             raise ValueError("--soil does not apply to the ToF camera")
         kwargs["soil"] = soil
+    if shape is not None:
+        if kind != "wheelleg":
+            raise ValueError("--shape applies to the wheel-leg camera only")
+        from hil_sim.cameras.wheelleg import soil_shape
+
+        kwargs["shape"] = soil_shape(shape)
     cam = make_camera(kind, condition, seed, **kwargs)
     rate = float(rate_hz if rate_hz is not None else cam.p.rate_hz)
     if not rate > 0:
@@ -73,9 +85,30 @@ def export(kind: str, condition: str, n: int, out: Path, seed: int = 0, soil: st
         "depth_scale_mm": DEPTH_SCALE_MM if kind == "tof" else None,
         "frames": frames,
     }
+    if kind == "wheelleg":
+        side["shape"] = getattr(cam.shape, "profile", None)
+        write_handcheck(out / "handcheck.csv", frames)
+        from hil_sim.tools.run import wheelleg_sim_calibration
+        from host.vision import calibration as C
+
+        C.save(wheelleg_sim_calibration(seed), out / "vision_calibration.json")
     path = out / "truth.json"
     path.write_text(json.dumps(side, indent=1))
     return path
+
+
+def write_handcheck(path: Path, frames: list[dict[str, Any]]) -> None:
+    """The hand-check CSV of `wheelsink fusion derive-gap` from the frames' truth (stands in for manual measurement)."""
+    import csv
+    import math
+
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["image", "theta_w_deg", "pitch_deg", "sinkage_mm"])
+        for fr in frames:
+            t = fr["truth"]
+            w.writerow([fr["image"], f"{math.degrees(t['theta_w_rad']):.3f}", f"{math.degrees(t['pitch_rad']):.3f}",
+                        f"{t['sinkage_mm']:.3f}"])
 
 
 def save_examples(out_dir: Path, seed: int = 0, t_s: float = 1.3) -> list[Path]:
@@ -111,6 +144,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--soil", default=None, help="soil look (wheelleg, rimmed): ssc3, ssc2, es1, es3, regolith, firm")
+    ap.add_argument("--shape", default=None,
+                    help="wheelleg: the soil's profile around the foot (hil_sim.cameras.wheelleg.SOIL_SHAPES: "
+                         "bulge-rut default, heave)")
     ap.add_argument("--rate-hz", type=float, default=None, help="frame rate (default: the camera's)")
     ap.add_argument("--t0", type=float, default=0.0, help="time of the first frame, s")
     ap.add_argument("--slip", type=float, default=None, help="tof: slip ratio 0..1 (default 0)")
@@ -131,7 +167,7 @@ def main(argv: list[str] | None = None) -> int:
             ap.error("--sinkage must be in [0, 100] mm")
         dk[{"wheelleg": "sinkage_mid_mm", "rimmed": "sinkage_mean_mm", "tof": "sinkage_mm"}[a.kind]] = a.sinkage
     try:
-        path = export(a.kind, a.condition, a.n, a.out, a.seed, a.soil, a.rate_hz, a.t0, dk)
+        path = export(a.kind, a.condition, a.n, a.out, a.seed, a.soil, a.rate_hz, a.t0, dk, a.shape)
     except (ValueError, OSError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

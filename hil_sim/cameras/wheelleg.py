@@ -54,13 +54,52 @@ _GAIN_SCALE = 128.0  # uint8 gain maps: value / 128
 
 @dataclass(frozen=True)
 class WheelLegSoilShape:
-    """Surface shape around the stance foot (world horizontal s, mm, positive ahead of the foot)."""
+    """Surface shape around the stance foot (world horizontal s, mm, positive ahead of the foot).
 
-    bulge_per_mm_sinkage: float = 0.06  # bulge ahead / rut behind amplitude = this * sinkage
+    Profiles (`SOIL_SHAPES`, chosen by name with `--camera wheelleg:COND:shape=NAME`):
+
+    - `bulge-rut` (default): the foot moving forward through the soil pushes it up ahead of itself and
+      leaves a rut behind, an antisymmetric bump q·exp((1 − q²)/2), q = s / bulge_scale_mm, plus a
+      shallow symmetric depression ([WL] Fig. 17: the interface is higher on one side of the leg).
+    - `heave`: a foot punched vertically into loose soil displaces it to both sides alike: a rim around
+      the footprint (the heave of a footing's general shear failure) peaking bulge_scale_mm from the
+      foot centre, heave_width_mm wide, and no rut. A different world for the vision-gap procedure
+      (host/fusion/README.md), not a variant of the default's numbers.
+    """
+
+    bulge_per_mm_sinkage: float = 0.06  # bulge ahead / rut behind (heave: rim height) amplitude = this * sinkage
     depression_per_mm_sinkage: float = 0.02  # symmetric depression depth = this * sinkage
-    bulge_scale_mm: float = 14.0  # the bulge peaks this far ahead of the foot centre
+    bulge_scale_mm: float = 14.0  # the bulge (heave: the rim) peaks this far from the foot centre
     depression_scale_mm: float = 20.0
     roughness_mm: float = 0.5  # RMS of the world-fixed surface undulation
+    profile: str = "bulge-rut"  # "bulge-rut" or "heave"
+    heave_width_mm: float = 6.0  # heave: the rim's Gaussian width
+
+    def __post_init__(self) -> None:
+        if self.profile not in ("bulge-rut", "heave"):
+            raise ValueError(f"unknown soil shape profile {self.profile!r}; known: bulge-rut, heave")
+
+    def delta_mm(self, s_mm: np.ndarray, bulge_mm: float, depr_mm: float) -> np.ndarray:
+        """Height of the disturbed surface above the undisturbed one at s_mm from the foot centre."""
+        depression = depr_mm * np.exp(-0.5 * (s_mm / self.depression_scale_mm) ** 2)
+        if self.profile == "heave":
+            return bulge_mm * np.exp(-0.5 * ((np.abs(s_mm) - self.bulge_scale_mm) / self.heave_width_mm) ** 2) \
+                - depression
+        q = s_mm / self.bulge_scale_mm
+        return bulge_mm * q * np.exp(0.5 * (1 - q * q)) - depression
+
+
+SOIL_SHAPES: dict[str, WheelLegSoilShape] = {
+    "bulge-rut": WheelLegSoilShape(),
+    "heave": WheelLegSoilShape(bulge_per_mm_sinkage=0.14, depression_per_mm_sinkage=0.0, bulge_scale_mm=13.0,
+                               profile="heave"),
+}
+
+
+def soil_shape(name: str) -> WheelLegSoilShape:
+    if name not in SOIL_SHAPES:
+        raise ValueError(f"unknown wheel-leg soil shape {name!r}; known: {', '.join(SOIL_SHAPES)}")
+    return SOIL_SHAPES[name]
 
 
 @dataclass(frozen=True)
@@ -203,11 +242,8 @@ class WheelLegCamera:
     def _surface_z(self, xw: np.ndarray, st: WheelLegState, x_tip: float, z_tip: float,
                    bulge_mm: float, depr_mm: float) -> np.ndarray:
         """Soil height (world z from the hub, mm) at world-horizontal positions xw (from the hub)."""
-        sh = self.shape
         s = xw - x_tip
-        q = s / sh.bulge_scale_mm
-        delta = bulge_mm * q * np.exp(0.5 * (1 - q * q)) - depr_mm * np.exp(
-            -0.5 * (s / sh.depression_scale_mm) ** 2)
+        delta = self.shape.delta_mm(s, bulge_mm, depr_mm)
         rough = self._roughness(st.ground_x_mm + xw) - self._roughness(np.array([st.ground_x_mm + x_tip]))
         return z_tip + st.sinkage_mm + s * math.tan(st.terrain_pitch_rad) + rough + delta
 
@@ -522,6 +558,6 @@ def _lighting(condition: str, p: WheelLegCameraParams, seed: int):
 
 
 __all__ = [
-    "CONDITIONS", "WheelLegCamera", "WheelLegCameraParams", "WheelLegFrame", "WheelLegSoilShape",
+    "CONDITIONS", "SOIL_SHAPES", "WheelLegCamera", "WheelLegCameraParams", "WheelLegFrame", "WheelLegSoilShape",
     "WheelLegState", "WheelLegTruth",
 ]

@@ -25,6 +25,7 @@ from hil_sim.runner import SimOptions
 from hil_sim.tools.run import run_scenario
 from hil_sim.tools.score import score
 from host.fusion.replay import VISION_DELAY_S, replay
+from host.fusion.vision_gap import DEFAULT_GAP, VisionGapModel
 from host.traffic.calibrate import calibrate
 from host.traffic.classify import classify_series
 from host.traffic.stage import TrafficStage
@@ -60,12 +61,25 @@ def _vision_records(run: Path, seed: int) -> tuple[list[dict], str]:
     return out, f"stand-in: camera truth + N(0, {VISION_SD_MM} mm), {VISION_DELAY_S} s late"
 
 
-def fusion_case(scenario: str, duration_s: float, work: Path, seed: int = 3) -> dict:
-    run = work / scenario
-    run_scenario(scenario, run, duration_s, SimOptions(seed=seed), camera="wheelleg:normal")
+def fusion_case(scenario: str, duration_s: float, work: Path, seed: int = 3, camera: str = "wheelleg:normal",
+                name: str | None = None) -> dict:
+    run = work / (name or scenario)
+    run_scenario(scenario, run, duration_s, SimOptions(seed=seed), camera=camera)
+    out = fusion_errors(run, seed)
+    online = score(run)
+    out["vision_live"] = (online.get("fusion") or {}).get("vision", {}).get("1")
+    out["fused_online_ir_only"] = (online["fusion"]["per_node"]["1"]["sinkage_rmse_mm"]
+                                   if online.get("fusion") else None)
+    out["run"] = run
+    return out
+
+
+def fusion_errors(run: Path, seed: int = 3, vision_gap: VisionGapModel | None = DEFAULT_GAP) -> dict:
+    """Node 1's 50 Hz IR, vision (sample and hold) and fused RMSE against the truth, the run's vision replayed
+    through the fusion with `vision_gap`; the fused and IR bias per tilted section."""
     msgs = [m for m in _jsonl(run / "messages.jsonl") if m.get("msg") in ("STATE", "STANCE_EVENT")]
     vision, vsrc = _vision_records(run, seed)
-    steps = replay(msgs, vision, delay_s=VISION_DELAY_S)[0]
+    steps = replay(msgs, vision, delay_s=VISION_DELAY_S, vision_gap=vision_gap)[0]
     with open(run / "truth.csv") as f:
         truth = {int(r["mcu_time_us"]): r for r in csv.DictReader(f) if int(r["node_id"]) == 1}
     fused = {s["mcu_time_us"]: s["sinkage_mm"] for s in steps if s["node"] == 1}
@@ -90,11 +104,8 @@ def fusion_case(scenario: str, duration_s: float, work: Path, seed: int = 3) -> 
     for name in sorted(sec_names):
         sel = [i for i, (s, _) in enumerate(sec) if s == name]
         bias[name] = {"fused": float(np.mean([e_f[i] for i in sel])), "ir": float(np.mean([e_ir[i] for i in sel]))}
-    online = score(run)
-    return {"ir": _rms(e_ir), "vision": _rms(e_v), "fused": _rms(e_f), "vision_source": vsrc,
-            "tilted_bias_mm": bias, "vision_live": (online.get("fusion") or {}).get("vision", {}).get("1"),
-            "fused_online_ir_only": online["fusion"]["per_node"]["1"]["sinkage_rmse_mm"]
-            if online.get("fusion") else None}
+    return {"ir": _rms(e_ir), "vision": _rms(e_v), "fused": _rms(e_f), "fused_bias": float(np.mean(e_f)),
+            "vision_source": vsrc, "tilted_bias_mm": bias}
 
 
 def traffic_case(work: Path, duration_s: float = 80.0) -> dict:

@@ -42,6 +42,7 @@ def run_scenario(
     estimation: bool = True,
     traffic_config: str | Path | None = None,
     traffic_model: str | Path | None = None,
+    vision_gap: str | Path | None = None,
     mcap: bool = True,
     foxglove_port: int | None = None,
 ) -> dict:
@@ -49,20 +50,23 @@ def run_scenario(
 
     link: "serial" (the daemon reads every MCU's pty) or "can" (it reads the CAN bus through the
     SLCAN adapter with python-can; every frame on the bus also goes to candump.log).
-    camera: "wheelleg[:CONDITION]" gives every wheel its 5 Hz wheel-leg camera: the daemon reads each
+    camera: "wheelleg[:CONDITION][:soil=LOOK][:shape=PROFILE]" (hil_sim.cameras.parse_camera_spec) gives every
+    wheel its 5 Hz wheel-leg camera: the daemon reads each
     through a camera source on its own thread (frames logged to camera.jsonl, camera_node<N>.jsonl for
     the second wheel; the simulator writes each frame's truth to camera_truth[_node<N>].jsonl), and the
     vision stage (host/vision/stage.py, lockstep: every frame) measures them with a zero-occlusion
     calibration made from soil-free frames of the same camera; results in vision.jsonl and to the
     fusion. Returns the simulator's summary. Ctrl-C stops the simulation early and still writes everything.
     estimation: the daemon's fusion and traffic stages (host/fusion/pipeline.py) with the wheel / traffic
-    configuration and model files given (a bad file raises host.traffic.ConfigError / ModelError first).
+    configuration and model files given (a bad file raises host.traffic.ConfigError / ModelError first), and
+    vision's measurement model GAP.json (`wheelsink fusion derive-gap`; default DEFAULT_GAP; a bad file raises
+    host.fusion.vision_gap.GapFileError first).
     """
     pipeline = None
     if estimation:
         from host.fusion.pipeline import EstimationPipeline
 
-        pipeline = EstimationPipeline.from_files(traffic_config, traffic_model)
+        pipeline = EstimationPipeline.from_files(traffic_config, traffic_model, vision_gap_path=vision_gap)
     if link not in ("serial", "can"):
         raise ValueError(f"link must be 'serial' or 'can', not {link!r}")
     out_dir = Path(out_dir)
@@ -130,18 +134,18 @@ def run_scenario(
 def _attach_cameras(spec: str, sim: Simulation, daemon: Daemon, out_dir: Path, opts: SimOptions) -> list:
     """A wheel-leg camera per wheel (its own renderer seed), each measured by the lockstep vision stage."""
     from hil_sim.camera_feed import CameraFeed, SimCameraSource
-    from hil_sim.cameras import make_camera
+    from hil_sim.cameras import make_camera, parse_camera_spec
     from host.sources.camera_worker import CameraWorker
     from host.vision.stage import VisionStages, sim_stamp
 
-    kind, _, condition = spec.partition(":")
+    kind, condition, cam_kwargs = parse_camera_spec(spec)
     if kind != "wheelleg":
         raise ValueError(f"camera {spec!r}: the simulated rover has wheel-leg cameras only (wheelleg[:CONDITION])")
     stages = VisionStages(out_dir / "vision.jsonl", lockstep=not opts.realtime)
     calibration = wheelleg_sim_calibration(opts.seed)
     feeds = []
     for i, node in enumerate(sim.nodes):
-        cam = make_camera(kind, condition or "normal", opts.seed + i)
+        cam = make_camera(kind, condition, opts.seed + i, **cam_kwargs)
         feed = CameraFeed(sim, node_id=node.node_id, rate_hz=cam.p.rate_hz)
         suffix = "" if i == 0 else f"_node{node.node_id}"
         source = SimCameraSource(cam, feed.state_fn, truth_path=out_dir / f"camera_truth{suffix}.jsonl")
@@ -192,10 +196,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--via", choices=("serial", "can"), default="serial",
                    help="the daemon reads each MCU's serial pty, or the CAN bus through the SLCAN adapter")
     p.add_argument("--time-sync", action="store_true", help="send TIME_SYNC pings (breaks byte-identical runs)")
-    p.add_argument("--camera", metavar="wheelleg[:CONDITION]",
-                   help="add node 1's 5 Hz wheel-leg camera (normal, dark-led, glare, rocks-gravel, shadow)")
+    p.add_argument("--camera", metavar="wheelleg[:CONDITION][:soil=LOOK][:shape=PROFILE]",
+                   help="give every wheel its 5 Hz wheel-leg camera (CONDITION: normal, dark-led, glare, rocks-gravel, "
+                        "shadow; LOOK: ssc3, ssc2, es1, es3, regolith, firm; PROFILE of the soil around the foot: "
+                        "bulge-rut, heave)")
     p.add_argument("--traffic-config", metavar="FILE.toml", help="wheel / traffic configuration (host/traffic)")
     p.add_argument("--traffic-model", metavar="MODEL.json", help="fitted model from `wheelsink calibrate-traffic`")
+    p.add_argument("--vision-gap", metavar="GAP.json",
+                   help="vision's measurement model from `wheelsink fusion derive-gap` (default: the built-in table)")
     p.add_argument("--no-estimation", action="store_true", help="the daemon decodes and logs only")
     p.add_argument("--no-mcap", action="store_true", help="no run.mcap beside messages.jsonl")
     p.add_argument("--foxglove", type=int, metavar="PORT", help="serve the run live over Foxglove's WebSocket")
@@ -216,6 +224,7 @@ def run(args: argparse.Namespace) -> int:
                 rate = sim_s / max(1e-9, time.monotonic() - t0)
                 print(f"\r{args.scenario}: {sim_s:.0f} / {args.duration:.0f} s simulated ({rate:.0f}x real time)",
                       end="", file=sys.stderr, flush=True)
+    from host.fusion.vision_gap import GapFileError
     from host.traffic import ConfigError, ModelError
 
     try:
@@ -223,13 +232,13 @@ def run(args: argparse.Namespace) -> int:
                                link=args.via, time_sync_period_s=1.0 if args.time_sync else 0.0,
                                camera=args.camera, on_step=progress, estimation=not args.no_estimation,
                                traffic_config=args.traffic_config, traffic_model=args.traffic_model,
-                               mcap=not args.no_mcap, foxglove_port=args.foxglove)
+                               vision_gap=args.vision_gap, mcap=not args.no_mcap, foxglove_port=args.foxglove)
         if progress:
             print(file=sys.stderr)
     except KeyboardInterrupt:
         print("interrupted: partial run written to", args.out, file=sys.stderr)
         return 130
-    except (ConfigError, ModelError) as e:
+    except (ConfigError, ModelError, GapFileError) as e:
         print(f"wheelsink run: {e}", file=sys.stderr)
         return 2
     wall = time.monotonic() - t0

@@ -34,6 +34,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="wheel / traffic configuration (host/traffic/config.py; default: [WL], 50 kg R 15 cm)")
     p.add_argument("--traffic-model", metavar="MODEL.json",
                    help="fitted model from `wheelsink calibrate-traffic` (default: Eq. 11 with the Table 6 row)")
+    p.add_argument("--vision-gap", metavar="GAP.json",
+                   help="vision's measurement model from `wheelsink fusion derive-gap` (default: the built-in table, "
+                        "derived in the simulator; host/fusion/README.md)")
     p.add_argument("--no-estimation", action="store_true", help="decode and log only (no fusion / traffic stages)")
     p.add_argument("--mcap", metavar="FILE.mcap", help="MCAP recording (default with --out: OUT/run.mcap)")
     p.add_argument("--no-mcap", action="store_true", help="no MCAP file")
@@ -68,14 +71,16 @@ def run(args: argparse.Namespace) -> int:
         return 2
     if not args.no_estimation:
         from host.fusion.pipeline import EstimationPipeline, attach
+        from host.fusion.vision_gap import GapFileError
         from host.traffic import ConfigError, ModelError
 
         try:
             est_log = out / "estimates.jsonl" if out else None
             if est_log is None and log_path is not None:
                 est_log = log_path.with_suffix(".estimates.jsonl")
-            attach(daemon, EstimationPipeline.from_files(args.traffic_config, args.traffic_model), est_log)
-        except (ConfigError, ModelError) as e:
+            attach(daemon, EstimationPipeline.from_files(args.traffic_config, args.traffic_model,
+                                                         vision_gap_path=args.vision_gap), est_log)
+        except (ConfigError, ModelError, GapFileError) as e:
             print(f"wheelsink daemon: {e}", file=sys.stderr)
             daemon.close()
             return 2

@@ -26,6 +26,7 @@ from pathlib import Path
 from host.fusion.filter import SinkageFusion
 from host.fusion.noise import FusionNoise
 from host.fusion.replay import VISION_DELAY_S
+from host.fusion.vision_gap import DEFAULT_GAP, VisionGapModel
 from host.traffic.config import TrafficConfig, load_config
 from host.traffic.model import EtaModel
 from host.traffic.stage import TrafficStage
@@ -35,8 +36,12 @@ log = logging.getLogger(__name__)
 
 class EstimationPipeline:
     def __init__(self, config: TrafficConfig | None = None, model: EtaModel | None = None,
-                 noise: FusionNoise | None = None, emit: Callable[[dict], None] | None = None):
+                 noise: FusionNoise | None = None, emit: Callable[[dict], None] | None = None,
+                 vision_gap: VisionGapModel | None = DEFAULT_GAP):
         self.cfg = config or TrafficConfig()
+        self.vision_gap = vision_gap  # vision's measurement model (host/fusion/vision_gap.py)
+        self.vision_gap_source = ("DEFAULT_GAP" if vision_gap is DEFAULT_GAP
+                                  else None if vision_gap is None else "given")
         self.model = model
         self.noise = noise
         self.emit = emit or (lambda rec: None)
@@ -63,18 +68,24 @@ class EstimationPipeline:
 
     @classmethod
     def from_files(cls, config_path: str | Path | None = None, model_path: str | Path | None = None,
-                   **kw) -> EstimationPipeline:
-        """Raises host.traffic.ConfigError / ModelError with a one-line reason."""
+                   vision_gap_path: str | Path | None = None, **kw) -> EstimationPipeline:
+        """Raises host.traffic.ConfigError / ModelError, host.fusion.vision_gap.GapFileError with a one-line
+        reason. Without a vision-gap file: DEFAULT_GAP."""
         cfg = load_config(Path(config_path)) if config_path else TrafficConfig()
         model = None
         if model_path:
             model = EtaModel.load(Path(model_path), cfg.mass_kg, cfg.radius_m, cfg.model_kind)
-        return cls(cfg, model, **kw)
+        if vision_gap_path:
+            kw["vision_gap"] = VisionGapModel.load(vision_gap_path)
+        pipe = cls(cfg, model, **kw)
+        if vision_gap_path:
+            pipe.vision_gap_source = str(vision_gap_path)
+        return pipe
 
     def _stages(self, key: str, node: int | None) -> tuple[SinkageFusion, TrafficStage]:
         f = self.fusion.get(key)
         if f is None:
-            f = self.fusion[key] = SinkageFusion(node, self.noise, self.cfg.geometry)
+            f = self.fusion[key] = SinkageFusion(node, self.noise, self.cfg.geometry, vision_gap=self.vision_gap)
             self.traffic[key] = TrafficStage(node, self.cfg, self.model)
         if node is not None:
             f.node = self.traffic[key].node = node
@@ -197,7 +208,8 @@ class EstimationPipeline:
                 "latency_ms": {"p50": pct(lat, 50), "p99": pct(lat, 99), "max": max(lat) if lat else None,
                                "n": len(lat)},
                 "process_ms": {"p50": pct(self.process_ms, 50), "p99": pct(self.process_ms, 99)},
-                "model": None if self.model is None else self.model.source}
+                "model": None if self.model is None else self.model.source,
+                "vision_gap": self.vision_gap_source}
 
 
 def attach(daemon, pipeline: EstimationPipeline, log_path: Path | None = None) -> None:

@@ -1,0 +1,26 @@
+"""`wheelsink fusion derive-gap`: the fusion's tools for a rover team (host/fusion/README.md)."""
+
+from __future__ import annotations
+
+import argparse
+
+from host.cli import Command
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    from host.fusion import derive_gap
+
+    sub = p.add_subparsers(dest="action", required=True)
+    d = sub.add_parser("derive-gap", help="fit vision's gap g(θW) from hand-checked wheel-leg frames -> GAP.json",
+                       description=derive_gap.__doc__.splitlines()[0])
+    derive_gap.add_arguments(d)
+
+
+def run(a: argparse.Namespace) -> int:
+    from host.fusion import derive_gap
+
+    return derive_gap.run(a)
+
+
+COMMAND = Command("fusion", "fusion tools: derive-gap (vision's measurement model from hand-checked frames)",
+                  add_arguments, run)
