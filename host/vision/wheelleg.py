@@ -485,8 +485,9 @@ def detect(img: np.ndarray, period_px: float, band_px: float, hub_px: tuple[floa
     return last
 
 
-SPOKE_COARSE_DEG = 2.0
-SPOKE_FINE_DEG = 0.2
+SPOKE_COARSE_DEG = 1.0
+SPOKE_FINE_DEG = 0.1
+SPOKE_FINE_HALF_DEG = 1.2
 
 
 def _row_medians(a: np.ndarray) -> np.ndarray:
@@ -522,8 +523,9 @@ def spoke_search(gray: np.ndarray, hub_px: tuple[float, float], separation_px: f
         med = _row_medians(mod[:, m:-m])
         return np.minimum(med[:thetas.size], med[thetas.size:])
 
-    # Coarse angles every 2 deg (a band line stays inside its band over most of rho_px within about
-    # +-2 deg), then +-2 deg around the chosen peak every 0.2 deg, sub-step by a parabola.
+    # Coarse angles every degree, then +-1.2 deg around the chosen peak every 0.1 deg, sub-step by a
+    # parabola. (Two legs can stand almost symmetric about straight down: a coarser grid picks the
+    # wrong one of them.)
     coarse = down_rad + np.arange(-half_range_rad, half_range_rad + 1e-9, math.radians(SPOKE_COARSE_DEG))
     sc = scores(coarse)
     best = float(sc.max())
@@ -535,7 +537,7 @@ def spoke_search(gray: np.ndarray, hub_px: tuple[float, float], separation_px: f
              and (i == sc.size - 1 or sc[i] >= sc[i + 1])]
     k = min(peaks, key=lambda i: abs(coarse[i] - down_rad))
     fine_step = SPOKE_FINE_DEG
-    fine = coarse[k] + np.radians(np.arange(-SPOKE_COARSE_DEG, SPOKE_COARSE_DEG + 1e-6, fine_step))
+    fine = coarse[k] + np.radians(np.arange(-SPOKE_FINE_HALF_DEG, SPOKE_FINE_HALF_DEG + 0.01, fine_step))
     sf = scores(fine)
     j = int(np.argmax(sf))
     theta = float(fine[j])
