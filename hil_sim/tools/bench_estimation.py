@@ -7,12 +7,19 @@
   ([WL] Table 3), 5 Hz, delivered 0.3 s after capture, run through the same fusion code off line.
 - Trafficability on `soil-tour`: MODEL.json fitted by `calibrate-traffic` on one seed, scored on another
   (held out): ηd RMSE and class accuracy vs Eq. 11 with the paper's Table 6 row on the same cycles.
+- Vision gap g(θW) by the host procedure (`wheelsink fusion derive-gap`, host/fusion/derive_gap.py) on a data set's
+  hand-check frames (`hil_sim.cameras.export`: the truth stands in for manual measurement): (a) on a world the
+  built-in table was not derived on (`VARIED_CAMERA`: heave soil profile, regolith look, shadow), its largest
+  knot error against the fit on that world's Eq. 5 truth vs DEFAULT_GAP's; (b) the flat-loose-ssc3 fused ratio
+  on that world with its own g; (c) the same run with DEFAULT_GAP; and the default world's fused ratio with g
+  from its own hand-check frames instead of the built-in table.
 - Latency frame read → fused estimate out, p99, in a `--realtime` run with two wheels (target 2 ms), and the
   fusion's share of one core.
 """
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import math
@@ -31,6 +38,8 @@ from host.traffic.classify import classify_series
 from host.traffic.stage import TrafficStage
 
 VISION_SD_MM = 1.6
+# a world the built-in vision gap was not derived on: another soil profile around the foot, soil look and light
+VARIED_CAMERA = "wheelleg:shadow:soil=regolith:shape=heave"
 
 
 def _jsonl(p: Path) -> list[dict]:
@@ -108,6 +117,60 @@ def fusion_errors(run: Path, seed: int = 3, vision_gap: VisionGapModel | None = 
             "vision_source": vsrc, "tilted_bias_mm": bias}
 
 
+def handcheck_gap(work: Path, name: str, condition: str, soil: str | None, shape: str | None,
+                  n: int = 150, seed: int = 100) -> tuple[VisionGapModel, VisionGapModel]:
+    """(g by `wheelsink fusion derive-gap` on a hand-check data set of this world, g fitted on the same frames'
+    Eq. 5 truth: the renderer's exact interface, no image processing). 45 mm deep (loose SSC-3), 5 Hz."""
+    from hil_sim.cameras.export import export
+    from host.cli import main as wheelsink
+    from host.fusion.vision_gap import fit_vision_gap
+
+    ds = work / f"handcheck-{name}"
+    side = json.loads(export("wheelleg", condition, n, ds, seed=seed, soil=soil, shape=shape,
+                             drive_kwargs={"sinkage_mid_mm": 45.0}).read_text())
+    gap = work / f"gap-{name}.json"
+    with open(work / f"derive-gap-{name}.txt", "w") as log, contextlib.redirect_stdout(log), \
+            contextlib.redirect_stderr(log):  # the command's summary, kept beside the table
+        rc = wheelsink(["fusion", "derive-gap", str(ds / "handcheck.csv"), "--calib",
+                        str(ds / "vision_calibration.json"), "--out", str(gap)])
+    if rc:
+        raise RuntimeError(f"wheelsink fusion derive-gap failed on {ds} (status {rc}): {work}/derive-gap-{name}.txt")
+    fr = side["frames"]
+    truth = fit_vision_gap([f["truth"]["theta_w_rad"] for f in fr], [f["truth"]["sinkage_mm"] for f in fr],
+                           [f["truth"]["eq5_sinkage_mm"] for f in fr])
+    return VisionGapModel.load(gap), truth
+
+
+def gap_rows(work: Path, duration_s: float, default_run: Path) -> list[dict]:
+    rows = []
+    own, truth = handcheck_gap(work, "varied", "shadow", "regolith", "heave")
+    err = float(np.max(np.abs(np.subtract(own.rel_gap, truth.rel_gap))))
+    err_default = float(np.max(np.abs(np.subtract(DEFAULT_GAP.rel_gap, truth.rel_gap))))
+    rows.append({"name": f"vision_gap.varied.max_knot_error (derive-gap on {own.provenance['frames_used']} hand-check "
+                         f"frames of {VARIED_CAMERA} vs its Eq. 5 truth fit)",
+                 "value": err, "unit": "1 (of sinkage)", "baseline": f"DEFAULT_GAP's {err_default:.3f}",
+                 "baseline_value": err_default, "ratio": err / err_default, "higher_is_better": False})
+    varied = fusion_case("flat-loose-ssc3", duration_s, work, camera=VARIED_CAMERA, name="flat-loose-ssc3-varied")
+    for label, g in (("its own derive-gap g", own), ("DEFAULT_GAP", DEFAULT_GAP)):
+        f = fusion_errors(varied["run"], vision_gap=g)
+        better = min(f["ir"], f["vision"])
+        rows.append({"name": f"fusion.flat-loose-ssc3.varied-world.sinkage_rmse_mm (node 1, {VARIED_CAMERA}, "
+                             f"{label})", "value": f["fused"], "unit": "mm",
+                     "baseline": f"better of IR-only {f['ir']:.2f} / vision-only {f['vision']:.2f} (target ratio 0.7); "
+                                 f"fused bias {f['fused_bias']:+.2f} mm",
+                     "baseline_value": better, "ratio": f["fused"] / better, "higher_is_better": False})
+    mine, _ = handcheck_gap(work, "default", "normal", None, None)
+    f = fusion_errors(default_run, vision_gap=mine)
+    better = min(f["ir"], f["vision"])
+    diff = float(np.max(np.abs(np.subtract(mine.rel_gap, DEFAULT_GAP.rel_gap))))
+    rows.append({"name": "fusion.flat-loose-ssc3.sinkage_rmse_mm (node 1, wheelleg:normal, g by derive-gap on "
+                         "hand-check frames instead of DEFAULT_GAP)", "value": f["fused"], "unit": "mm",
+                 "baseline": f"better of IR-only {f['ir']:.2f} / vision-only {f['vision']:.2f} (target ratio 0.7); "
+                             f"largest knot difference to DEFAULT_GAP {diff:.3f}",
+                 "baseline_value": better, "ratio": f["fused"] / better, "higher_is_better": False})
+    return rows
+
+
 def traffic_case(work: Path, duration_s: float = 80.0) -> dict:
     cal, test = work / "tour-cal", work / "tour-test"
     run_scenario("soil-tour", cal, duration_s, SimOptions(seed=11))
@@ -161,8 +224,10 @@ def latency_case(work: Path, seconds: float) -> dict:
 
 def estimation_rows(work: Path, quick: bool = False) -> list[dict]:
     rows = []
+    runs = {}
     for scen, dur in (("flat-loose-ssc3", 20 if quick else 40), ("slope-ssc3", 56)):
         f = fusion_case(scen, dur, work)
+        runs[scen] = f["run"]
         better = min(x for x in (f["ir"], f["vision"]) if x is not None)
         rows.append({"name": f"fusion.{scen}.sinkage_rmse_mm (node 1, vision {f['vision_source']})",
                      "value": f["fused"], "unit": "mm",
@@ -180,6 +245,7 @@ def estimation_rows(work: Path, quick: bool = False) -> list[dict]:
             rows.append({"name": f"fusion.{scen}.{name}.sinkage_bias_mm (node 1)", "value": b["fused"], "unit": "mm",
                          "baseline": f"IR-only bias {b['ir']:+.2f} mm; target |bias| <= 0.5", "baseline_value": 0.5,
                          "ratio": abs(b["fused"]) / 0.5, "higher_is_better": False})
+    rows += gap_rows(work, 20 if quick else 40, runs["flat-loose-ssc3"])
     t = traffic_case(work, 40 if quick else 80)
     rows.append({"name": f"traffic.soil-tour.eta_rmse (held-out seed, {t['cycles']} cycles, fitted model)",
                  "value": t["eta_rmse"], "unit": "1", "baseline": "Eq. 11 with Table 6 (50 kg, R 15 cm); target 0.05",
