@@ -371,13 +371,28 @@ def _split_bands(gray: np.ndarray, blob: Side, period_px: float, band_px: float,
     return out
 
 
-def _band_centre(gray: np.ndarray, sd: Side, rho_c: float, half_len: float, period_px: float,
-                 band_px: float) -> tuple[float, float] | None:
-    """Band centre and width (lambda) from a short stretch of the band around rho_c."""
+def _band_centres(gray: np.ndarray, sd: Side, rho_cs: tuple[float, ...], half_len: float, period_px: float,
+                  band_px: float) -> list[tuple[float, float] | None]:
+    """Band centre and width (lambda) from short stretches of the band around each of rho_cs (sampled
+    and demodulated together: the rows do not mix)."""
     m, step = _odd_samples(period_px, SEARCH_STEP_PX)
     lams = np.arange(-1.2 * band_px, 1.2 * band_px + 1e-6, 0.5)
-    mod = _modulation(_axis_profile(gray, sd, lams, rho_c - half_len, rho_c + half_len, step), period_px, step, m)
-    lat = mod[:, m:-m].mean(axis=1) if mod.shape[1] > 2 * m + 2 else mod.mean(axis=1)
+    rhos = [np.arange(rc - half_len, rc + half_len, step) for rc in rho_cs]
+    nl = lams.size
+    if len({r.size for r in rhos}) == 1:
+        rho = np.concatenate([np.broadcast_to(r, (nl, r.size)) for r in rhos])
+        lam = np.tile(lams, len(rhos))[:, None]
+        pu = sd.p0[0] + rho * sd.d[0] + lam * sd.n[0]
+        pv = sd.p0[1] + rho * sd.d[1] + lam * sd.n[1]
+        mods = np.split(_modulation(_sample(gray, pu, pv), period_px, step, m), len(rhos))
+    else:  # float rounding gave the stretches different lengths
+        mods = [_modulation(_axis_profile(gray, sd, lams, r[0], r[-1] + 0.5 * step, step), period_px, step, m)
+                for r in rhos]
+    return [_band_edges(mod[:, m:-m].mean(axis=1) if mod.shape[1] > 2 * m + 2 else mod.mean(axis=1), lams)
+            for mod in mods]
+
+
+def _band_edges(lat: np.ndarray, lams: np.ndarray) -> tuple[float, float] | None:
     k = int(np.argmax(lat))
     thr = 0.5 * float(lat[k])
     i0, i1 = k, k
@@ -406,8 +421,7 @@ def _refine_axis(gray: np.ndarray, sd: Side, period_px: float, band_px: float) -
         return True
     half = max(3 * period_px, 0.12 * length)
     ra, rb = r0 + half + period_px, r0 + max(0.6 * length, 2 * half + 2 * period_px)
-    ca = _band_centre(gray, sd, ra, half, period_px, band_px)
-    cb = _band_centre(gray, sd, rb, half, period_px, band_px)
+    ca, cb = _band_centres(gray, sd, (ra, rb), half, period_px, band_px)
     if ca is None or cb is None:
         return False
     pa = sd.point(ra, ca[0])
