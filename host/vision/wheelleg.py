@@ -32,6 +32,7 @@ towards image-left. Calibrations given with `leg_angles` keep the offset between
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -154,16 +155,22 @@ def _sample(gray: np.ndarray, pts_u: np.ndarray, pts_v: np.ndarray) -> np.ndarra
                      borderMode=cv2.BORDER_CONSTANT, borderValue=0).astype(np.float32)
 
 
+@functools.lru_cache(maxsize=64)
+def _demod_kernels(period_px: float, step_px: float, m: int) -> tuple[np.ndarray, np.ndarray]:
+    """cos / sin of the stripe frequency over one period of samples, centred, / m (a box mean)."""
+    k = (np.arange(m) - m // 2) * step_px * (2 * math.pi / period_px)
+    return (np.cos(k) / m).astype(np.float32)[None, :], (np.sin(k) / m).astype(np.float32)[None, :]
+
+
 def _modulation(prof: np.ndarray, period_px: float, step_px: float, m: int) -> np.ndarray:
-    """Relative amplitude of the stripe frequency along axis 1 (one-period box window, centred)."""
-    rho = np.arange(prof.shape[1], dtype=np.float32) * step_px
-    w = 2 * math.pi / period_px
-    c, s = np.cos(w * rho), np.sin(w * rho)
-    # One box filter over the three stacked row sets (a 1-row window: the rows do not mix).
-    k = prof.shape[0]
-    box = cv2.blur(np.concatenate((prof * c[None, :], prof * s[None, :], prof)), (m, 1),
-                   borderType=cv2.BORDER_REPLICATE)
-    re, im, mean = box[:k], box[k:2 * k], box[2 * k:]
+    """Relative amplitude of the stripe frequency along axis 1 (one-period box window, centred).
+
+    |sum_k p[i+k] e^(-jw(i+k))| = |sum_k p[i+k] e^(-jwk)|: the demodulation is a correlation with one
+    fixed complex kernel (rows are independent: the kernels are one row high)."""
+    kc, ks = _demod_kernels(period_px, step_px, m)
+    re = cv2.filter2D(prof, -1, kc, borderType=cv2.BORDER_REPLICATE)
+    im = cv2.filter2D(prof, -1, ks, borderType=cv2.BORDER_REPLICATE)
+    mean = cv2.blur(prof, (m, 1), borderType=cv2.BORDER_REPLICATE)
     return cv2.divide(cv2.magnitude(re, im), np.maximum(mean, np.float32(8.0)), scale=2.0)
 
 
