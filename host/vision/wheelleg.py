@@ -323,41 +323,37 @@ def _orient(d: np.ndarray, p0: np.ndarray, hub_px: tuple[float, float] | None) -
     return -d if d[1] < 0 else d
 
 
-def _lateral_modulation(gray: np.ndarray, sd: Side, lams: np.ndarray, period_px: float) -> np.ndarray:
-    m, step = _odd_samples(period_px, SEARCH_STEP_PX)
-    r0, r1 = sd.rho_range
-    top0 = r0 + period_px
-    top1 = r0 + max(3 * period_px, 0.6 * (r1 - r0))
-    mod = _modulation(_axis_profile(gray, sd, lams, top0, top1, step), period_px, step, m)
-    return mod[:, m:-m].mean(axis=1) if mod.shape[1] > 2 * m + 2 else mod.mean(axis=1)
-
-
 def _split_bands(gray: np.ndarray, blob: Side, period_px: float, band_px: float,
                  s: WheelLegSettings) -> list[Side]:
     """The striped bands inside a blob, found on the image: runs of high stripe amplitude across it.
 
-    Each band becomes a Side whose axis runs along the band's centre, with its edges (sub-pixel)."""
+    Each band becomes a Side whose axis runs along the band's centre, with its edges (sub-pixel). The
+    lateral profile reaches as far along the blob as the axis refinement's stretches, which are then
+    read from it (no second sampling)."""
     lo, hi = blob.lat_edges
     lams = np.arange(lo - 0.5 * band_px, hi + 0.5 * band_px + 1e-6, 0.5)
-    lat = _lateral_modulation(gray, blob, lams, period_px)
+    m, step = _odd_samples(period_px, SEARCH_STEP_PX)
+    r0, r1 = blob.rho_range
+    top0 = r0 + period_px
+    top1 = r0 + max(3 * period_px, 0.6 * (r1 - r0))
+    n_top = np.arange(top0, top1, step).size
+    win = _refine_windows(blob, period_px)  # the same for every band of the blob (same rho range)
+    mod = _modulation(_axis_profile(gray, blob, lams, top0, top1 if win is None else max(top1, win[1] + win[2]),
+                                    step), period_px, step, m)
+    top = mod[:, :n_top]
+    lat = top[:, m:-m].mean(axis=1) if n_top > 2 * m + 2 else top.mean(axis=1)
     if lat.size < 3:
         return []
     peak = float(lat.max())
     if peak < s.min_stripe_modulation:
         return []
     thr = 0.5 * peak
-    above = lat >= thr
+    # Runs of lat >= thr: [starts[q], ends[q]] inclusive.
+    above = np.concatenate(([False], lat >= thr, [False]))
+    flips = np.flatnonzero(above[1:] != above[:-1])
     out = []
-    i = 0
-    while i < lat.size:
-        if not above[i]:
-            i += 1
-            continue
-        j = i
-        while j + 1 < lat.size and above[j + 1]:
-            j += 1
+    for i, j in zip(flips[0::2].tolist(), (flips[1::2] - 1).tolist(), strict=True):
         if i == 0 or j == lat.size - 1:  # the band runs off the sampled range: not measurable
-            i = j + 1
             continue
 
         def cross(a: int, b: int) -> float:
@@ -366,15 +362,29 @@ def _split_bands(gray: np.ndarray, blob: Side, period_px: float, band_px: float,
             return float(lams[a] + f * (lams[b] - lams[a]))
 
         e0, e1 = cross(i, i - 1), cross(j, j + 1)
-        mod = float(lat[i:j + 1].mean())
-        if e1 - e0 >= max(2.0, 0.3 * band_px) and mod >= s.min_stripe_modulation:
+        band_mod = float(lat[i:j + 1].mean())
+        if e1 - e0 >= max(2.0, 0.3 * band_px) and band_mod >= s.min_stripe_modulation:
             c = 0.5 * (e0 + e1)
             sd = Side(blob.p0 + c * blob.n, blob.d, blob.n, blob.rho_range,
-                      (e1 - e0) * (blob.rho_range[1] - blob.rho_range[0]), mod, blob.contour)
+                      (e1 - e0) * (blob.rho_range[1] - blob.rho_range[0]), band_mod, blob.contour)
             sd.lat_edges = (e0 - c, e1 - c)
-            if _refine_axis(gray, sd, period_px, band_px):
+            if win is None:
                 out.append(sd)
-        i = j + 1
+                continue
+            ra, rb, half = win
+            rows = np.abs(lams - c) <= 1.2 * band_px + 1e-6
+            cs = []
+            for rc in (ra, rb):
+                j0 = int(math.ceil((rc - half - top0) / step - 1e-9))
+                nw = np.arange(rc - half, rc + half, step).size
+                if j0 < 0 or j0 + nw > mod.shape[1]:
+                    break
+                w = mod[rows, j0:j0 + nw]
+                cs.append(_band_edges(w[:, m:-m].mean(axis=1) if nw > 2 * m + 2 else w.mean(axis=1), lams[rows] - c))
+            if len(cs) < 2 or cs[0] is None or cs[1] is None:  # read off the blob's range: sample the band
+                cs = _band_centres(gray, sd, (ra, rb), half, period_px, band_px)
+            if _reaim(sd, ra, rb, cs[0], cs[1]):
+                out.append(sd)
     return out
 
 
@@ -419,18 +429,34 @@ def _band_edges(lat: np.ndarray, lams: np.ndarray) -> tuple[float, float] | None
     return 0.5 * (e0 + e1), e1 - e0
 
 
-def _refine_axis(gray: np.ndarray, sd: Side, period_px: float, band_px: float) -> bool:
-    """Re-aim the side's axis through the band centres measured at two places in its upper part (a
-    contour merged with gravel or a neighbour tilts its fitted line by degrees)."""
+def _refine_windows(sd: Side, period_px: float) -> tuple[float, float, float] | None:
+    """Where the axis refinement measures the band centre: (rho_a, rho_b, half length), None for a side
+    too short to refine."""
     r0, r1 = sd.rho_range
     length = r1 - r0
     if length < 6 * period_px:
-        return True
+        return None
     half = max(3 * period_px, 0.12 * length)
-    ra, rb = r0 + half + period_px, r0 + max(0.6 * length, 2 * half + 2 * period_px)
+    return r0 + half + period_px, r0 + max(0.6 * length, 2 * half + 2 * period_px), half
+
+
+def _refine_axis(gray: np.ndarray, sd: Side, period_px: float, band_px: float) -> bool:
+    """Re-aim the side's axis through the band centres measured at two places in its upper part (a
+    contour merged with gravel or a neighbour tilts its fitted line by degrees)."""
+    win = _refine_windows(sd, period_px)
+    if win is None:
+        return True
+    ra, rb, half = win
     ca, cb = _band_centres(gray, sd, (ra, rb), half, period_px, band_px)
+    return _reaim(sd, ra, rb, ca, cb)
+
+
+def _reaim(sd: Side, ra: float, rb: float, ca: tuple[float, float] | None, cb: tuple[float, float] | None) -> bool:
+    """The axis through the band centres (ca, cb: lambda and width at rho ra, rb); False if either is
+    missing or the new axis turns by more than 8 deg."""
     if ca is None or cb is None:
         return False
+    r0, r1 = sd.rho_range
     pa = sd.point(ra, ca[0])
     pb = sd.point(rb, cb[0])
     d = (pb - pa) / float(np.hypot(*(pb - pa)))
