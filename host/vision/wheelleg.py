@@ -558,12 +558,12 @@ def spoke_search(gray: np.ndarray, hub_px: tuple[float, float], separation_px: f
     hub = np.asarray(hub_px, np.float64)
     rho = np.arange(rho_px[0], rho_px[1], step)
 
-    lam = np.array([-0.5 * separation_px, 0.5 * separation_px])
+    band_lines = np.array([-0.5 * separation_px, 0.5 * separation_px])
 
     def scores(thetas: np.ndarray) -> np.ndarray:
         # Both band lines of every angle in one sampling and one demodulation (rows: line, angle).
         c, s_ = np.tile(np.cos(thetas), 2)[:, None], np.tile(np.sin(thetas), 2)[:, None]
-        lr = np.repeat(lam, thetas.size)[:, None]
+        lr = np.repeat(band_lines, thetas.size)[:, None]
         pu = hub[0] - rho[None, :] * s_ + lr * c
         pv = hub[1] + rho[None, :] * c + lr * s_
         mod = _modulation(_sample(gray, pu, pv), period_px, step, m)
@@ -582,22 +582,32 @@ def spoke_search(gray: np.ndarray, hub_px: tuple[float, float], separation_px: f
     thr = max(min_modulation, 0.6 * best)
     peaks = [i for i in range(sc.size) if sc[i] >= thr and (i == 0 or sc[i] >= sc[i - 1])
              and (i == sc.size - 1 or sc[i] >= sc[i + 1])]
-    k = min(peaks, key=lambda i: abs(coarse[i] - down_rad))
+    # Two legs almost symmetric about straight down: their coarse angles differ in distance to down by
+    # less than the grid step can tell, so every peak within a step of the nearest one is refined and
+    # the refined angle nearest to down wins.
+    dist = [abs(float(coarse[i]) - down_rad) for i in peaks]
+    near = [i for i, dd in zip(peaks, dist, strict=True) if dd <= min(dist) + math.radians(1.5 * SPOKE_COARSE_DEG)]
     fine_step = SPOKE_FINE_DEG
-    fine = coarse[k] + np.radians(np.arange(-SPOKE_FINE_HALF_DEG, SPOKE_FINE_HALF_DEG + 0.01, fine_step))
-    sf = scores(fine)
-    j = int(np.argmax(sf))
-    theta = float(fine[j])
-    if 0 < j < sf.size - 1:
-        den = sf[j - 1] - 2 * sf[j] + sf[j + 1]
-        if den < 0:
-            theta += 0.5 * (sf[j - 1] - sf[j + 1]) / den * math.radians(fine_step)
+    best_fit: tuple[float, float, float] | None = None  # (distance to down, theta, score)
+    for k in near:
+        fine = coarse[k] + np.radians(np.arange(-SPOKE_FINE_HALF_DEG, SPOKE_FINE_HALF_DEG + 0.01, fine_step))
+        sf = scores(fine)
+        j = int(np.argmax(sf))
+        th = float(fine[j])
+        if 0 < j < sf.size - 1:
+            den = sf[j - 1] - 2 * sf[j] + sf[j + 1]
+            if den < 0:
+                th += 0.5 * (sf[j - 1] - sf[j + 1]) / den * math.radians(fine_step)
+        if best_fit is None or abs(th - down_rad) < best_fit[0]:
+            best_fit = (abs(th - down_rad), th, float(sf[j]))
+    assert best_fit is not None
+    _, theta, score = best_fit
     d = np.array([-math.sin(theta), math.cos(theta)])
     n = np.array([math.cos(theta), math.sin(theta)])
     sides = []
     for lam in (-0.5 * separation_px, 0.5 * separation_px):
         sd = Side(hub + lam * n, d.copy(), n.copy(), (rho_px[0], rho_px[1]), band_px * (rho_px[1] - rho_px[0]),
-                  float(sf[j]), np.empty((0, 1, 2), np.float32))
+                  score, np.empty((0, 1, 2), np.float32))
         sd.lat_edges = (-0.5 * band_px, 0.5 * band_px)
         if _refine_axis(gray, sd, period_px, band_px):
             sides.append(sd)
