@@ -338,8 +338,8 @@ def _split_bands(gray: np.ndarray, blob: Side, period_px: float, band_px: float,
     top1 = r0 + max(3 * period_px, 0.6 * (r1 - r0))
     n_top = np.arange(top0, top1, step).size
     win = _refine_windows(blob, period_px)  # the same for every band of the blob (same rho range)
-    mod = _modulation(_axis_profile(gray, blob, lams, top0, top1 if win is None else max(top1, win[1] + win[2]),
-                                    step), period_px, step, m)
+    rho_end = top1 if win is None else max(top1, win[1] + win[2] + 2 * step)
+    mod = _modulation(_axis_profile(gray, blob, lams, top0, rho_end, step), period_px, step, m)
     top = mod[:, :n_top]
     lat = top[:, m:-m].mean(axis=1) if n_top > 2 * m + 2 else top.mean(axis=1)
     if lat.size < 3:
