@@ -190,37 +190,42 @@ def stripe_modulation(gray: np.ndarray, side: Side, period_px: float) -> float:
     return _med(mod[m:-m]) if mod.size > 2 * m + 2 else 0.0
 
 
-def _falling_crossing(r: np.ndarray, start: int, frac: float, guard: int, ref_end: int | None = None) -> float | None:
-    """Sub-sample index where r falls below frac x its local level above (None if it never does).
-
-    The level is first taken over r[start:ref_end] (default: the first half), then just above the fall."""
-    n = r.size
+def _falling_crossings(r: np.ndarray, start: int, frac: float, guard: int, ref_end: int | None = None) -> np.ndarray:
+    """Per row of r, the sub-sample index where r falls below frac x its local level above (nan if it
+    never does). The level is first taken over r[start:ref_end] (default: the first half), then just
+    above the fall. The searches run on all rows at once; only that local level is a per-row median."""
+    rows, n = r.shape
+    out = np.full(rows, np.nan)
     if n - start < 3:
-        return None
+        return out
     top = ref_end if ref_end is not None else start + (n - start) // 2
-    ref_all = _med(r[start:max(start + 3, min(n, top))])
-    if ref_all <= 0:
-        return None
-    entered = np.nonzero(r[start:] >= 0.7 * ref_all)[0]
-    if entered.size == 0:
-        return None
-    start = start + int(entered[0])
-    below = np.nonzero(r[start:] < frac * ref_all)[0]
-    if below.size == 0:
-        return None
-    k = start + int(below[0])
-    lo = max(start, k - 6 * guard)
-    hi = max(lo + 1, k - guard)
-    ref = _med(r[lo:hi]) if hi > lo else ref_all
-    thr = frac * ref
-    j = max(start + 1, k - 2 * guard)
-    fall = np.nonzero(r[j:] < thr)[0]
-    if fall.size == 0:
-        return None
-    j += int(fall[0])
-    a, b = float(r[j - 1]), float(r[j])
-    f = (a - thr) / (a - b) if a != b else 0.0
-    return (j - 1) + f
+    seg = r[:, start:max(start + 3, min(n, top))]
+    ref_all = np.partition(seg, seg.shape[1] // 2, axis=1)[:, seg.shape[1] // 2].astype(np.float64)
+    cols = np.arange(n)
+    # (Thresholds in float32, as a float32 array compares with a Python float.)
+    entered = r[:, start:] >= (0.7 * ref_all).astype(np.float32)[:, None]
+    st = start + entered.argmax(axis=1)
+    below = (r < (frac * ref_all).astype(np.float32)[:, None]) & (cols >= st[:, None])
+    ok = (ref_all > 0) & entered.any(axis=1) & below.any(axis=1)
+    k = below.argmax(axis=1)
+    idx = np.flatnonzero(ok)
+    if idx.size == 0:
+        return out
+    thr = np.empty(idx.size)
+    for q, i in enumerate(idx.tolist()):
+        lo = max(int(st[i]), int(k[i]) - 6 * guard)
+        hi = max(lo + 1, int(k[i]) - guard)
+        thr[q] = frac * _med(r[i, lo:hi])
+    j0 = np.maximum(st[idx] + 1, k[idx] - 2 * guard)
+    fall = (r[idx] < thr.astype(np.float32)[:, None]) & (cols >= j0[:, None])
+    has = fall.any(axis=1)
+    j = fall.argmax(axis=1)
+    a = r[idx, j - 1].astype(np.float64)
+    b = r[idx, j].astype(np.float64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        f = np.where(a != b, (a - thr) / (a - b), 0.0)
+    out[idx[has]] = ((j - 1) + f)[has]
+    return out
 
 
 # ------------------------------------------------------------------------------------- detection
@@ -699,16 +704,11 @@ def locate_side(gray: np.ndarray, side: Side, period_px: float, band_px: float, 
     prof = _axis_profile(gray, side, lines, top0, r1 + reach_px, step)
     ref_end = int((r1 - top0) / step) if reach_px > (r1 - r0) else None
     mod = _modulation(prof, period_px, step, m)
-    start = m
-    ends, used_l = [], []
-    for j in range(nl):
-        x = _falling_crossing(mod[j], start, settings.end_fraction, m, ref_end)
-        if x is not None:
-            ends.append(top0 + x * step)
-            used_l.append(lines[j])
-    if len(ends) < 3:
+    xs = _falling_crossings(mod, m, settings.end_fraction, m, ref_end)
+    found = ~np.isnan(xs)
+    if found.sum() < 3:
         return False
-    lam_a, rho_a = np.array(used_l), np.array(ends)
+    lam_a, rho_a = lines[found], top0 + xs[found] * step
     coef = _line_fit(lam_a, rho_a)
     res = rho_a - np.polyval(coef, lam_a)
     keep = np.abs(res) <= max(1.0, 2.5 * _med(np.abs(res)) + 0.3)
