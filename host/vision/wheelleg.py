@@ -246,6 +246,9 @@ def _gradients(gray: np.ndarray, s: WheelLegSettings) -> tuple[np.ndarray, np.nd
 # fattens the blobs, and gravel then merges with the leg). The grey image itself is not downscaled:
 # the stripes' period is a few pixels and would alias away, and Canny needs the stripes.
 MERGE_POOL = 2
+# The threshold cascade stops once the merged edges cover this much of the region: a faint leg (glare,
+# dark) leaves the merged map sparse (a few %); clutter fills it, and lower thresholds add only clutter.
+CLUTTER_FRACTION = 0.15
 
 
 def _merge(grad: tuple[np.ndarray, np.ndarray], s: WheelLegSettings, scale: float) -> tuple[np.ndarray, np.ndarray]:
@@ -533,6 +536,8 @@ def detect(img: np.ndarray, period_px: float, band_px: float, hub_px: tuple[floa
         if legs and (down_rad is None or any(abs(_wrap(lg.angle_rad - down_rad)) <= max_from_down_rad
                                              for lg in legs)):
             return last
+        if cv2.countNonZero(merged) > CLUTTER_FRACTION * merged.size:
+            break  # lower thresholds would only add clutter (gravel, rocks), not a faint leg
     assert last is not None
     return last
 
