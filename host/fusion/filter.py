@@ -1,17 +1,18 @@
 """One Kalman filter per wheel: IR at 50 Hz, delayed 5 Hz vision at its capture time, slope-aware IR bias.
 
-State x = [ζ (mm), b (mm), s = tan ψT (1)]:
+State x = [ζ (mm), b (mm), s = tan ψT (1), c = tan φT (1)]:
 - ζ: the stance (nearest-vertical) leg's sinkage, a random walk that is slow in single-leg stance (the
   foot is planted) and fast in double-leg stance (the trailing leg is lifted out, the next one takes over);
-- b: slow IR error other than the longitudinal slope (cross slope, attitude bias), Gauss–Markov;
-- s: the terrain slope under the wheel, random walk.
+- b: slow IR error other than the plane slopes (attitude bias, table offset, ground that is not a plane), Gauss–Markov;
+- s, c: the terrain's longitudinal and cross slope under the wheel, random walks.
 
 Measurements:
-- IR (every STATE frame the gate accepts): ζ_IR = ζ + b + Δx·s   (Eq. 4, host/fusion/geometry.py;
-  Δx is known from θW, the attitude and zIR of that frame, so the model stays linear);
+- IR (every STATE frame the gate accepts): ζ_IR = ζ + b + Δx·s + Δy·c   (Eq. 4, host/fusion/geometry.py;
+  Δx, Δy are known from θW, the attitude and zIR of that frame, so the model stays linear);
 - vision (`on_vision`, any time later): ζ_V = ζ·(1 + g(θW)) at the frame's capture time, the visible
   interface's gap to the true sinkage (host/fusion/vision_gap.py; ζ_V = ζ for methods it was not derived for);
-- attitude slope (1 Hz): s = tan(mean body pitch over one stance cycle).
+- attitude slopes (1 Hz): s = tan(mean body pitch), c = tan(mean body roll) over one stance cycle, less the
+  body's level offset (`LevelOffset`, host/fusion/level.py; zero unless calibrated).
 
 Vision arrives hundreds of ms after its capture: the filter keeps `history_s` (sized from the observed vision
 latency, 3–10 s) of nodes (time, measurements, posterior, transition), inserts the vision node at its capture
@@ -33,6 +34,7 @@ from filterpy.kalman import KalmanFilter
 
 from host.fusion.geometry import IrGeometry, slope_offsets_mm
 from host.fusion.ir_gate import FOLDBACK_WINDOW_FRAMES, IrGate
+from host.fusion.level import LevelOffset
 from host.fusion.noise import FusionNoise
 from host.fusion.vision_gap import DEFAULT_GAP, VisionGapModel
 from protocol.generated.messages import Phase
@@ -48,20 +50,23 @@ LATENCY_WINDOW = 50  # vision results (10 s at 5 Hz) whose latency sizes the his
 SMOOTH_AFTER_S = 0.5  # data after the midstance used for its smoothed estimate
 _U32 = 1 << 32
 SLS_PHASES = (Phase.SLS_CONTACT, Phase.MIDSTANCE, Phase.SLS_PROPULSIVE)
+N_STATE = 4  # ζ, b, s, c
 
 
 @dataclass
 class _Node:
     t_us: int
     meas: list[tuple[str, float, np.ndarray, float]]  # (kind, z, H row, R)
-    x: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    P: np.ndarray = field(default_factory=lambda: np.eye(3))
-    F: np.ndarray = field(default_factory=lambda: np.eye(3))
-    Q: np.ndarray = field(default_factory=lambda: np.zeros((3, 3)))
+    x: np.ndarray = field(default_factory=lambda: np.zeros(N_STATE))
+    P: np.ndarray = field(default_factory=lambda: np.eye(N_STATE))
+    F: np.ndarray = field(default_factory=lambda: np.eye(N_STATE))
+    Q: np.ndarray = field(default_factory=lambda: np.zeros((N_STATE, N_STATE)))
     vision: bool = False
     dls: bool = False  # double-leg stance (or unknown phase) at this frame: fast sinkage changes allowed
     ir_distance_mm: float | None = None
     theta_w_rad: float | None = None
+    dy_mm: float | None = None  # Δy of this frame (geometry.py)
+    cross_changing: bool = False  # after this node: the cross slope is changing (filter._cross_slope_change)
 
 
 @dataclass
@@ -70,8 +75,10 @@ class FusedStep:
     mcu_time_us: int
     sinkage_mm: float
     sinkage_var_mm2: float
-    ir_error_mm: float  # estimated IR error of this frame: b + Δx·s
+    ir_error_mm: float  # estimated IR error of this frame: b + Δx·s + Δy·c (+ the level offset's, level.py)
+    ir_bias_mm: float  # b
     terrain_pitch_deg: float
+    terrain_roll_deg: float
     ir_used: bool
     ir_reject: str | None
     vision_age_s: float | None  # since the capture of the newest vision measurement applied (None: never)
@@ -80,7 +87,9 @@ class FusedStep:
     def record(self) -> dict:
         return {"msg": "FUSED", "node": self.node, "mcu_time_us": self.mcu_time_us,
                 "sinkage_mm": round(self.sinkage_mm, 4), "sinkage_var_mm2": round(self.sinkage_var_mm2, 5),
-                "ir_error_mm": round(self.ir_error_mm, 4), "terrain_pitch_deg": round(self.terrain_pitch_deg, 3),
+                "ir_error_mm": round(self.ir_error_mm, 4), "ir_bias_mm": round(self.ir_bias_mm, 4),
+                "terrain_pitch_deg": round(self.terrain_pitch_deg, 3),
+                "terrain_roll_deg": round(self.terrain_roll_deg, 3),
                 "ir_used": self.ir_used, "ir_reject": self.ir_reject,
                 "vision_age_s": None if self.vision_age_s is None else round(self.vision_age_s, 3),
                 "vision_stale": self.vision_stale}
@@ -113,8 +122,9 @@ class SinkageFusion:
     def __init__(self, node: int | None = None, noise: FusionNoise | None = None,
                  geometry: IrGeometry | None = None, history_s: float = HISTORY_S, min_vision_quality: float = 0.5,
                  n_legs: int = 5, vision_gap: VisionGapModel | None = DEFAULT_GAP,
-                 max_history_s: float = HISTORY_MAX_S):
+                 max_history_s: float = HISTORY_MAX_S, level: LevelOffset | None = None):
         self.node = node
+        self.level = level or LevelOffset()  # the body's attitude on level ground, taken off the attitude slopes
         # the visible interface of the methods it names: ζ_V = ζ·(1 + g(θW)); other results (and None): ζ_V = ζ
         self.vision_gap = vision_gap
         self.noise = noise or FusionNoise()
@@ -126,17 +136,19 @@ class SinkageFusion:
         self.min_vision_quality = min_vision_quality
         self.gate = IrGate()
         self._chord_mm = 2 * self.geo.leg_length_mm * math.sin(math.pi / n_legs)
-        self.kf = KalmanFilter(dim_x=3, dim_z=1)
+        self.kf = KalmanFilter(dim_x=N_STATE, dim_z=1)
         self.history: list[_Node] = []
-        self._pitch_window: deque[tuple[int, float]] = deque()
+        self._pitch_window: deque[tuple[int, float, float]] = deque()  # (t, pitch, roll)
         self._next_attitude_us: int | None = None
         self._last_step: int | None = None
         self._last_vision_us: int | None = None
         self._pending_vision: list[tuple[int, float, str | None]] = []
         self.counts: dict[str, int] = {"states": 0, "ir_updates": 0, "vision_applied": 0, "vision_rejected": 0,
                                        "vision_too_old": 0, "vision_pending": 0, "vision_off_midstance": 0,
-                                       "discontinuities": 0, "cycles": 0, "cycles_unresolved": 0, "stale_episodes": 0}
+                                       "discontinuities": 0, "cross_slope_changes": 0, "cycles": 0, "cycles_unresolved": 0, "stale_episodes": 0}
         self._stale = False
+        self._cross_changing = False  # the cross slope is changing (a roll observation beyond the gate)
+        self._rerunning = False
         self._initialised = False
 
     # ------------------------------------------------------------------ model
@@ -148,21 +160,26 @@ class SinkageFusion:
         else:
             q = n.sls_sinkage_rate_var_mm2_s
         a = math.exp(-dt_s / n.ir_bias_tau_s)
-        F = np.eye(3)
+        F = np.eye(N_STATE)
         F[1, 1] = a
-        Q = np.diag([q * dt_s, n.ir_bias_sd_mm ** 2 * (1.0 - a * a), n.slope_rate_sd_per_sqrt_s ** 2 * dt_s])
+        q_c = n.cross_slope_change_rate_sd_per_sqrt_s if self._cross_changing else n.cross_slope_rate_sd_per_sqrt_s
+        Q = np.diag([q * dt_s, n.ir_bias_sd_mm ** 2 * (1.0 - a * a), n.slope_rate_sd_per_sqrt_s ** 2 * dt_s,
+                     q_c ** 2 * dt_s])
         return F, Q
 
-    def _init_state(self, z0: float | None, pitch: float) -> None:
+    def _init_state(self, z0: float | None, pitch: float, roll: float) -> None:
         # ζ's prior is uninformative (centred on the first IR reading, which is then applied as a measurement, not
         # counted twice) and independent of b's prior N(0, σ_b²): the IR measures only ζ + b, so whatever it reads
         # goes to ζ and b keeps its prior until vision observes it. A prior ζ ~ N(z0, σ_IR² + σ_b²) instead was a
         # second, b-free reading of ζ: the IR's later departures from its first (noisy) frame were split about
         # half into b, which then stayed (τ_b = 200 s) and shifted the IR-only fused level by ~1 mm.
+        # The slopes start from this one frame's attitude: not a stance cycle's mean, so as wide as the hubs' rise and
+        # fall makes it (noise.py, initial_slope_sd_rad), until the first window's mean a cycle later.
         n = self.noise
-        self.kf.x = np.array([z0 if z0 is not None else 0.0, 0.0, math.tan(pitch)])
+        self.kf.x = np.array([z0 if z0 is not None else 0.0, 0.0, math.tan(pitch - self.level.pitch_rad),
+                              math.tan(roll - self.level.roll_rad)])
         self.kf.P = np.diag([n.initial_sinkage_sd_mm ** 2, n.ir_bias_sd_mm ** 2,
-                             math.tan(n.attitude_slope_sd_rad) ** 2])
+                             math.tan(n.initial_slope_sd_rad) ** 2, math.tan(n.initial_slope_sd_rad) ** 2])
         self._initialised = True
 
     def _apply(self, node: _Node, prev_t_us: int | None) -> None:
@@ -172,20 +189,42 @@ class SinkageFusion:
             F, Q = self._transition(max(dt, 0.0), node.dls)
             self.kf.predict(F=F, Q=Q)
             node.F, node.Q = F, Q
-        for _kind, z, H, R in node.meas:
-            self.kf.update(np.array([z]), R=np.array([[R]]), H=H.reshape(1, 3))
+        for kind, z, H, R in node.meas:
+            if kind == "attitude_roll":
+                self._cross_slope_change(z, R, node.dy_mm)
+            self.kf.update(np.array([z]), R=np.array([[R]]), H=H.reshape(1, N_STATE))
         node.x = self.kf.x.copy()
         node.P = self.kf.P.copy()
+        node.cross_changing = self._cross_changing
+
+    def _cross_slope_change(self, z: float, r: float, dy_mm: float | None) -> None:
+        """A roll observation beyond the gate from c: the terrain's cross slope changed (it is piecewise: constant over
+        a stretch of ground, changing where the ground does). The covariance is opened by the innovation² along the
+        direction that keeps the IR's prediction ζ + Δy·c (the sinkage the IR already reads, a change in which ζ took
+        during double-leg stance) and c walks at the change rate until an observation falls within 1σ: so this and the
+        next observations set c and take Δy·Δc off ζ, instead of the slow drift q_c (noise.py) taking many seconds."""
+        nu = z - self.kf.x[3]
+        s2 = self.kf.P[3, 3] + r
+        if nu * nu > self.noise.cross_slope_change_gate ** 2 * s2:
+            if not self._cross_changing and not self._rerunning:
+                self.counts["cross_slope_changes"] += 1
+            self._cross_changing = True
+            v = np.array([-(self.geo.ir_y_mm if dy_mm is None else dy_mm), 0.0, 0.0, 1.0])
+            self.kf.P = self.kf.P + nu * nu * np.outer(v, v)
+        elif nu * nu < s2:
+            self._cross_changing = False
 
     def _rerun_from(self, i: int) -> None:
         """Re-apply nodes i.. from the posterior of node i-1 (after an insertion or a retraction)."""
-        if i <= 0:
-            self.kf.x, self.kf.P = self.history[0].x.copy(), self.history[0].P.copy()
-            i = 1
-        else:
-            self.kf.x, self.kf.P = self.history[i - 1].x.copy(), self.history[i - 1].P.copy()
-        for k in range(i, len(self.history)):
-            self._apply(self.history[k], self.history[k - 1].t_us)
+        i = max(i, 1)
+        start = self.history[i - 1]
+        self.kf.x, self.kf.P, self._cross_changing = start.x.copy(), start.P.copy(), start.cross_changing
+        self._rerunning = True
+        try:
+            for k in range(i, len(self.history)):
+                self._apply(self.history[k], self.history[k - 1].t_us)
+        finally:
+            self._rerunning = False
 
     def _discontinuity(self, why: str) -> None:
         self.counts["discontinuities"] += 1
@@ -212,15 +251,18 @@ class SinkageFusion:
         finite = all(v is not None and math.isfinite(v) for v in (roll, pitch, tw, zir, sink))
         verdict = self.gate.check(int(rec.get("fault_flags") or 0), int(rec.get("ir_adc") or 0),
                                   sink if finite else None, zir if finite else None)
-        dx = 0.0
+        dx = dy = 0.0
         meas: list[tuple[str, float, np.ndarray, float]] = []
         if finite:
-            dx, _dy = slope_offsets_mm(self.geo, tw, roll, pitch, zir)
+            dx, dy = slope_offsets_mm(self.geo, tw, roll, pitch, zir)
+        # the IMU's level error δ is in the firmware's Eq. 3 as well (its attitude places the IR spot): ζ_IR errs
+        # by Δx·δψ + Δy·δφ (∂(spot − tip height)/∂ψ = Δx, /∂φ = Δy), known once δ is calibrated
+        level_mm = dx * self.level.pitch_rad + dy * self.level.roll_rad
         if verdict.usable:
-            meas.append(("ir", float(sink), np.array([1.0, 1.0, dx]), self.noise.ir_sd_mm ** 2))
-        # attitude slope pseudo-measurement
-        if math.isfinite(pitch):
-            self._pitch_window.append((t_us, pitch))
+            meas.append(("ir", float(sink) - level_mm, np.array([1.0, 1.0, dx, dy]), self.noise.ir_sd_mm ** 2))
+        # attitude slope pseudo-measurements (body pitch and roll, less the level offset)
+        if math.isfinite(pitch) and math.isfinite(roll):
+            self._pitch_window.append((t_us, pitch, roll))
             w_us = self.noise.attitude_slope_window_s * 1e6
             while self._pitch_window and self._pitch_window[0][0] < t_us - w_us:
                 self._pitch_window.popleft()
@@ -228,13 +270,19 @@ class SinkageFusion:
                 self._next_attitude_us = t_us + int(w_us)  # a full window first
             elif t_us >= self._next_attitude_us:
                 self._next_attitude_us = t_us + int(self.noise.attitude_slope_period_s * 1e6)
-                mean_pitch = sum(p for _, p in self._pitch_window) / len(self._pitch_window)
-                meas.append(("attitude", math.tan(mean_pitch), np.array([0.0, 0.0, 1.0]),
+                n_w = len(self._pitch_window)
+                mean_pitch = sum(p for _, p, _ in self._pitch_window) / n_w - self.level.pitch_rad
+                mean_roll = sum(r for _, _, r in self._pitch_window) / n_w - self.level.roll_rad
+                meas.append(("attitude", math.tan(mean_pitch), np.array([0.0, 0.0, 1.0, 0.0]),
                              math.tan(self.noise.attitude_slope_sd_rad) ** 2))
+                meas.append(("attitude_roll", math.tan(mean_roll), np.array([0.0, 0.0, 0.0, 1.0]),
+                             math.tan(self.noise.attitude_roll_sd_rad) ** 2))
         if not self._initialised:
-            self._init_state(float(sink) if verdict.usable else None, pitch if math.isfinite(pitch) else 0.0)
+            self._init_state(float(sink) if verdict.usable else None, pitch if math.isfinite(pitch) else 0.0,
+                             roll if math.isfinite(roll) else 0.0)
         node = _Node(t_us, meas, dls=int(rec.get("phase") or 0) not in SLS_PHASES,
-                     ir_distance_mm=zir if finite else None, theta_w_rad=tw if finite else None)
+                     ir_distance_mm=zir if finite else None, theta_w_rad=tw if finite else None,
+                     dy_mm=dy if finite else None)
         prev = self.history[-1].t_us if self.history else None
         if prev is None:
             # first node after start or a discontinuity: measurements on the carried-over state
@@ -251,7 +299,7 @@ class SinkageFusion:
                              "near_foldback")
         self._apply_pending(t_us)
         self._trim(t_us)
-        return self._output(node, verdict.usable, verdict.reason, dx)
+        return self._output(node, verdict.usable, verdict.reason, dx, dy, level_mm)
 
     def _retract_ir(self, n_back: int, which=None, reason: str = "stuck") -> None:
         """Remove the IR updates of (some of) the last n_back frames before this one and re-run."""
@@ -307,10 +355,10 @@ class SinkageFusion:
         i = bisect.bisect_left(times, t_us)
         near = self._nearest_with_theta(i, t_us)
         if self.vision_gap is None or not self.vision_gap.applies_to(method):
-            meas = ("vision", sink, np.array([1.0, 0.0, 0.0]), self.noise.vision_sd_mm ** 2)
+            meas = ("vision", sink, np.array([1.0, 0.0, 0.0, 0.0]), self.noise.vision_sd_mm ** 2)
         else:  # the visible interface: ζ_V = ζ·(1 + g(θW)) (host/fusion/vision_gap.py)
             gain = self.vision_gap.gain(near.theta_w_rad)
-            meas = ("vision", sink, np.array([gain, 0.0, 0.0]), self.noise.vision_sd_mm ** 2)
+            meas = ("vision", sink, np.array([gain, 0.0, 0.0, 0.0]), self.noise.vision_sd_mm ** 2)
         if self.noise.vision_max_theta_w_rad and near.theta_w_rad is not None and \
                 abs(near.theta_w_rad) > self.noise.vision_max_theta_w_rad:
             self.counts["vision_off_midstance"] += 1
@@ -348,7 +396,8 @@ class SinkageFusion:
         if k:
             del self.history[:k]
 
-    def _output(self, node: _Node, ir_used: bool, reason: str | None, dx: float) -> FusedStep:
+    def _output(self, node: _Node, ir_used: bool, reason: str | None, dx: float, dy: float,
+                level_mm: float = 0.0) -> FusedStep:
         x, P = self.history[-1].x, self.history[-1].P
         age = None if self._last_vision_us is None else (node.t_us - self._last_vision_us) / 1e6
         stale = age is not None and age > VISION_STALE_S
@@ -356,8 +405,9 @@ class SinkageFusion:
             self.counts["stale_episodes"] += 1
             log.warning("fusion node %s: no vision for %.1f s: coasting on IR (variance growing)", self.node, age)
         self._stale = stale
-        return FusedStep(self.node, node.t_us, float(x[0]), float(P[0, 0]), float(x[1] + dx * x[2]),
-                         math.degrees(math.atan(x[2])), ir_used, reason, age, stale)
+        ir_error = float(x[1] + dx * x[2] + dy * x[3] + level_mm)
+        return FusedStep(self.node, node.t_us, float(x[0]), float(P[0, 0]), ir_error, float(x[1]),
+                         math.degrees(math.atan(x[2])), math.degrees(math.atan(x[3])), ir_used, reason, age, stale)
 
     # ------------------------------------------------------------------ per stance cycle
     def on_stance(self, rec: dict) -> FusedCycle | None:

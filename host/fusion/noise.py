@@ -43,8 +43,34 @@ class FusionNoise:
     # Terrain slope from the attitude (mean body pitch over one stance cycle): the body pitch oscillates
     # ±1.5° with the hubs and lags a slope change by one wheelbase (0.45 m = 4.5 s): 3° rms.
     attitude_slope_sd_rad: float = math.radians(3.0)
+    # Cross slope tan φT from the attitude (mean body roll over the same window): the front axle is rigid with the
+    # chassis and the rear one pivots, so the body rolls with the terrain under the front hubs, without the
+    # wheelbase lag of the pitch; each hub's rise and fall repeats every stance cycle and the window's mean takes
+    # it out. What is left: the two front feet's sinkage difference (cycle-to-cycle spread 3–4 %: √2·0.035·30 mm
+    # ≈ 1.5 mm over the 400 mm track, 0.2°), the IMU's residual level error (accelerometer bias 3 mg, 0.17°) and
+    # the window's lag where the cross slope changes (half a window, 1.05 s, behind a 5° change over 0.3 m = 3 s:
+    # up to 1.7°, ~1.3° rms over the ~4 s it lasts). One change every 2 m (20 s):
+    # √(1.3²·4/20 + 0.2² + 0.17²) ≈ 0.6°.
+    attitude_roll_sd_rad: float = math.radians(0.6)
+    # Cross slope tan φT under the wheel: piecewise, so a slow random walk plus a change test. Within a stretch of
+    # ground it drifts by ≲0.5° (0.009) over 10 m (100 s): 0.009/√100 ≈ 0.001 per √s. Where the ground changes (5°,
+    # 0.087, over the 0.3 m between two sections = 3 s: 0.087/√3 ≈ 0.05 per √s) a roll observation falls outside
+    # `cross_slope_change_gate` σ of c: the covariance is opened by the innovation² and c walks at the change rate
+    # until an observation is back within 1σ (filter.py, _cross_slope_change). 2σ: a 5° change is seen within about
+    # a second of the window reaching it; on level ground ~1 observation in 20 passes the gate, which costs c a
+    # second or two of following the roll. Why not the change rate all the time: the IR sees c as Δy·c with
+    # Δy ≈ yw = 100 mm nearly constant, i.e. like b, and Δy²·0.05² = 25 mm²/s (against q_b = 0.25) lets the IR's
+    # errors that are structured over the stance drag it between roll observations (slope-ssc3: 1.56 → 2.28 mm
+    # fused RMSE, 2.9 mm IR-only; host/fusion/README.md).
+    cross_slope_rate_sd_per_sqrt_s: float = 0.001
+    cross_slope_change_rate_sd_per_sqrt_s: float = 0.05
+    cross_slope_change_gate: float = 2.0
     attitude_slope_window_s: float = 2.1  # one stance cycle at 10 cm/s (stride 0.21 m)
     attitude_slope_period_s: float = 1.0  # pseudo-measurement rate (its errors are correlated over seconds)
+    # Initial slopes, from the first frame's instantaneous attitude: each front hub rises and falls by
+    # lL·(1 − cos α/2) = 34 mm over a stance, the two out of step: ±34 mm over the 400 mm track, ±5° of roll
+    # (2.7° rms measured), less in pitch over the 450 mm wheelbase → 3° for both
+    initial_slope_sd_rad: float = math.radians(3.0)
     # Initial sinkage uncertainty: uninformative, so the first IR reading sets ζ + b without moving b
     initial_sinkage_sd_mm: float = 50.0
 

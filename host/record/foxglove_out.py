@@ -35,7 +35,8 @@ def _n(desc: str, nullable: bool = False) -> dict:
 
 ESTIMATE_SCHEMAS: dict[str, dict] = {
     "FUSED": {"sinkage_mm": _n("fused sinkage, mm"), "sinkage_var_mm2": _n("its variance, mm^2"),
-              "ir_error_mm": _n("estimated IR error b + dx*s, mm"), "terrain_pitch_deg": _n("slope state, deg"),
+              "ir_error_mm": _n("estimated IR error b + dx*s + dy*c, mm"), "terrain_pitch_deg": _n("slope state, deg"),
+              "ir_bias_mm": _n("IR bias state b, mm"), "terrain_roll_deg": _n("cross-slope state, deg"),
               "ir_used": {"type": "boolean"}, "ir_reject": {"type": ["string", "null"]},
               "vision_age_s": _n("since the newest vision capture applied, s", True),
               "vision_stale": {"type": "boolean"}, "latency_ms": _n("frame read -> this estimate, ms", True)},
