@@ -145,7 +145,8 @@ class SinkageFusion:
         self._pending_vision: list[tuple[int, float, str | None]] = []
         self.counts: dict[str, int] = {"states": 0, "ir_updates": 0, "vision_applied": 0, "vision_rejected": 0,
                                        "vision_too_old": 0, "vision_pending": 0, "vision_off_midstance": 0,
-                                       "discontinuities": 0, "cross_slope_changes": 0, "cycles": 0, "cycles_unresolved": 0, "stale_episodes": 0}
+                                       "discontinuities": 0, "cross_slope_changes": 0, "cycles": 0,
+                                       "cycles_unresolved": 0, "stale_episodes": 0}
         self._stale = False
         self._cross_changing = False  # the cross slope is changing (a roll observation beyond the gate)
         self._rerunning = False
