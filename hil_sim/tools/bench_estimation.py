@@ -19,10 +19,11 @@
 
 from __future__ import annotations
 
-import contextlib
 import csv
 import json
 import math
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -122,17 +123,16 @@ def handcheck_gap(work: Path, name: str, condition: str, soil: str | None, shape
     """(g by `wheelsink fusion derive-gap` on a hand-check data set of this world, g fitted on the same frames'
     Eq. 5 truth: the renderer's exact interface, no image processing). 45 mm deep (loose SSC-3), 5 Hz."""
     from hil_sim.cameras.export import export
-    from host.cli import main as wheelsink
     from host.fusion.vision_gap import fit_vision_gap
 
     ds = work / f"handcheck-{name}"
     side = json.loads(export("wheelleg", condition, n, ds, seed=seed, soil=soil, shape=shape,
                              drive_kwargs={"sinkage_mid_mm": 45.0}).read_text())
     gap = work / f"gap-{name}.json"
-    with open(work / f"derive-gap-{name}.txt", "w") as log, contextlib.redirect_stdout(log), \
-            contextlib.redirect_stderr(log):  # the command's summary, kept beside the table
-        rc = wheelsink(["fusion", "derive-gap", str(ds / "handcheck.csv"), "--calib",
-                        str(ds / "vision_calibration.json"), "--out", str(gap)])
+    with open(work / f"derive-gap-{name}.txt", "w") as log:  # the command's summary, kept beside the table
+        rc = subprocess.run([sys.executable, "-m", "host.cli", "fusion", "derive-gap", str(ds / "handcheck.csv"),
+                             "--calib", str(ds / "vision_calibration.json"), "--out", str(gap)],
+                            stdout=log, stderr=subprocess.STDOUT, timeout=600).returncode
     if rc:
         raise RuntimeError(f"wheelsink fusion derive-gap failed on {ds} (status {rc}): {work}/derive-gap-{name}.txt")
     fr = side["frames"]
@@ -151,7 +151,7 @@ def gap_rows(work: Path, duration_s: float, default_run: Path) -> list[dict]:
                  "value": err, "unit": "1 (of sinkage)", "baseline": f"DEFAULT_GAP's {err_default:.3f}",
                  "baseline_value": err_default, "ratio": err / err_default, "higher_is_better": False})
     varied = fusion_case("flat-loose-ssc3", duration_s, work, camera=VARIED_CAMERA, name="flat-loose-ssc3-varied")
-    for label, g in (("its own derive-gap g", own), ("DEFAULT_GAP", DEFAULT_GAP)):
+    for label, g in (("its own derive-gap g", own), ("DEFAULT_GAP", DEFAULT_GAP), ("no gap model", None)):
         f = fusion_errors(varied["run"], vision_gap=g)
         better = min(f["ir"], f["vision"])
         rows.append({"name": f"fusion.flat-loose-ssc3.varied-world.sinkage_rmse_mm (node 1, {VARIED_CAMERA}, "

@@ -107,6 +107,10 @@ def run(args: argparse.Namespace) -> int:
         daemon.add_camera(CameraWorker(src, out / f"camera{i}.jsonl" if out else None, name=spec))
     if not args.quiet:
         daemon.add_stage(StatusLines(args.status_interval))
+    if args.vision and not args.no_estimation and not args.vision_gap and not args.quiet:
+        print("wheelsink daemon: no --vision-gap: the fusion takes vision's gap to the true sinkage from the "
+              "simulator's built-in table (DEFAULT_GAP); derive the rover's own with `wheelsink fusion derive-gap` "
+              "(host/fusion/README.md)", file=sys.stderr)
     if args.vision:
         rc = _attach_vision(daemon, args.vision, out, log_path)
         if rc:
