@@ -62,6 +62,10 @@ def run_scenario(
     vision's measurement model GAP.json (`wheelsink fusion derive-gap`; default DEFAULT_GAP; a bad file raises
     host.fusion.vision_gap.GapFileError first).
     """
+    if camera:
+        from hil_sim.cameras import parse_camera_spec
+
+        parse_camera_spec(camera)  # a bad spec: ValueError with the reason, before anything starts
     pipeline = None
     if estimation:
         from host.fusion.pipeline import EstimationPipeline
@@ -224,8 +228,16 @@ def run(args: argparse.Namespace) -> int:
                 rate = sim_s / max(1e-9, time.monotonic() - t0)
                 print(f"\r{args.scenario}: {sim_s:.0f} / {args.duration:.0f} s simulated ({rate:.0f}x real time)",
                       end="", file=sys.stderr, flush=True)
+    from hil_sim.cameras import parse_camera_spec
     from host.fusion.vision_gap import GapFileError
     from host.traffic import ConfigError, ModelError
+
+    if args.camera:
+        try:
+            parse_camera_spec(args.camera)
+        except ValueError as e:
+            print(f"wheelsink run: {e}", file=sys.stderr)
+            return 2
 
     try:
         summary = run_scenario(args.scenario, Path(args.out), args.duration, sim_options(args),
