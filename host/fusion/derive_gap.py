@@ -97,7 +97,7 @@ def read_handcheck(path: str | Path, report: GapReport) -> list[HandCheckRow]:
     """The usable rows of one hand-check CSV; each other row goes to report.bad_rows as FILE:LINE: reason."""
     p = Path(path)
     try:
-        with open(p, newline="") as f:
+        with open(p, newline="", encoding="utf-8-sig") as f:  # a spreadsheet's byte-order mark is not a column name
             text = f.read()
     except (OSError, UnicodeDecodeError) as e:
         raise GapProcedureError(f"cannot read {p}: {getattr(e, 'strerror', None) or e}") from None
@@ -144,8 +144,10 @@ def measure_rows(rows: Sequence[HandCheckRow], calib: dict, report: GapReport
     th, z, zv = [], [], []
     for r in rows:
         img, why = read_image(str(r.image))
-        res = (wheelleg.measure(img, cal, pitch_rad=math.radians(r.pitch_deg)) if img is not None
-               else None)
+        try:
+            res = wheelleg.measure(img, cal, pitch_rad=math.radians(r.pitch_deg)) if img is not None else None
+        except Exception as e:  # a defect in one image's measurement must not lose the others
+            res, why = None, f"internal error: {type(e).__name__}: {e}"
         if res is None or res.sinkage_mm is None:
             reason = why if res is None else (res.reason or "no measurement")
             report.refused.append(f"{r.where} {r.image.name}: {reason}")

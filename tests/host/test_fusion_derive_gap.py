@@ -83,8 +83,8 @@ def test_bad_rows_and_refused_images_are_reported_and_left_out(handcheck, tmp_pa
            f"{img(rows[0])},12,0",
            f"{img(rows[0])},12,0,-3",
            "black.png,5,0,40"]
-    csv_p = _write(tmp_path / "hc.csv", "# soil bin, 2026-12-15\nimage,theta_w_deg,pitch_deg,sinkage_mm",
-                   good + bad)
+    csv_p = _write(tmp_path / "hc.csv", "\ufeff# soil bin, 2026-12-15\nimage,theta_w_deg,pitch_deg,sinkage_mm",
+                   good + bad)  # as a spreadsheet saves it: a byte-order mark first
     gap = tmp_path / "gap.json"
     rc, out, err = _derive(capsys, str(csv_p), "--calib", str(handcheck / "vision_calibration.json"), "--out", str(gap))
     assert rc == 0, err
