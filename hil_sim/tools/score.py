@@ -161,8 +161,9 @@ def score(run_dir: Path) -> dict:
     mid_p = run_dir / "truth_midstance.csv"
     if mid_p.exists():
         result["midstance"].update(_score_midstance(mid_p, messages, summary, bool(wheels)))
-    fill_estimation(result, run_dir, _read_jsonl(run_dir / "estimates.jsonl"), messages)
-    fill_vision(result, run_dir, int(summary.get("mcu_clock_start_us") or 0))
+    estimates = _read_jsonl(run_dir / "estimates.jsonl")
+    fill_estimation(result, run_dir, estimates, messages)
+    fill_vision(result, run_dir, int(summary.get("mcu_clock_start_us") or 0), messages, estimates)
     return result
 
 
