@@ -5,6 +5,8 @@
   (target |bias| ≤ 0.5 mm). Vision comes from the daemon's vision stage (`vision.jsonl`) when the run has one;
   otherwise from a stand-in, labelled as such in the row: the camera frames' true sinkage + N(0, 1.6 mm)
   ([WL] Table 3), 5 Hz, delivered 0.3 s after capture, run through the same fusion code off line.
+- Cross slope on `cross-slope-ssc3` (±5°), node 1, without a camera and with it: the fused bias on each cross-slope
+  section vs IR alone in the same run (the cross-slope state c from the body roll, host/fusion/README.md).
 - Trafficability on `soil-tour`: MODEL.json fitted by `calibrate-traffic` on one seed, scored on another
   (held out): ηd RMSE and class accuracy vs Eq. 11 with the paper's Table 6 row on the same cycles.
 - Vision gap g(θW) by the host procedure (`wheelsink fusion derive-gap`, host/fusion/derive_gap.py) on a data set's
@@ -86,7 +88,8 @@ def fusion_case(scenario: str, duration_s: float, work: Path, seed: int = 3, cam
 
 def fusion_errors(run: Path, seed: int = 3, vision_gap: VisionGapModel | None = DEFAULT_GAP) -> dict:
     """Node 1's 50 Hz IR, vision (sample and hold) and fused RMSE against the truth, the run's vision replayed
-    through the fusion with `vision_gap`; the fused and IR bias per tilted section."""
+    through the fusion with `vision_gap` (none in the run: IR only); the fused and IR bias per tilted section
+    (a slope or a cross slope, sim_summary.json)."""
     msgs = [m for m in _jsonl(run / "messages.jsonl") if m.get("msg") in ("STATE", "STANCE_EVENT")]
     vision, vsrc = _vision_records(run, seed)
     steps = replay(msgs, vision, delay_s=VISION_DELAY_S, vision_gap=vision_gap)[0]
@@ -110,12 +113,36 @@ def fusion_errors(run: Path, seed: int = 3, vision_gap: VisionGapModel | None = 
         e_v.append(vz[int(vt[j])] - z if j >= 0 else math.nan)
         sec.append((r["section"], float(r["slope_deg"])))
     sec_names = {s for s, slope in sec if slope != 0}
+    summary_p = run / "sim_summary.json"
+    if summary_p.exists():
+        sec_names |= {x["name"] for x in json.loads(summary_p.read_text()).get("sections") or ()
+                      if x.get("cross_slope_deg")}
     bias = {}
     for name in sorted(sec_names):
         sel = [i for i, (s, _) in enumerate(sec) if s == name]
         bias[name] = {"fused": float(np.mean([e_f[i] for i in sel])), "ir": float(np.mean([e_ir[i] for i in sel]))}
     return {"ir": _rms(e_ir), "vision": _rms(e_v), "fused": _rms(e_f), "fused_bias": float(np.mean(e_f)),
             "vision_source": vsrc, "tilted_bias_mm": bias}
+
+
+def cross_slope_rows(work: Path, duration_s: float, seed: int = 3) -> list[dict]:
+    """`cross-slope-ssc3` (±5° cross slopes), node 1, once without a camera (IR only: the cross-slope state from the
+    body roll alone) and once with it: the fused bias on each cross-slope section vs IR alone in the same run."""
+    rows = []
+    for label, camera in (("IR only", None), ("camera", "wheelleg:normal")):
+        run = work / f"cross-slope-ssc3-{'ir' if camera is None else 'camera'}"
+        run_scenario("cross-slope-ssc3", run, duration_s, SimOptions(seed=seed), camera=camera, mcap=False)
+        f = fusion_errors(run, seed)
+        rows.append({"name": f"fusion.cross-slope-ssc3.sinkage_rmse_mm (node 1, {label})", "value": f["fused"],
+                     "unit": "mm", "baseline": f"IR alone in the same run {f['ir']:.2f}"
+                     + ("" if f["vision"] is None else f", vision-only {f['vision']:.2f}"),
+                     "baseline_value": f["ir"], "ratio": f["fused"] / f["ir"], "higher_is_better": False})
+        for name, b in f["tilted_bias_mm"].items():
+            rows.append({"name": f"fusion.cross-slope-ssc3.{name}.sinkage_bias_mm (node 1, {label})",
+                         "value": b["fused"], "unit": "mm", "baseline": f"IR alone in the same run {b['ir']:+.2f} mm",
+                         "baseline_value": b["ir"], "ratio": abs(b["fused"]) / abs(b["ir"]),
+                         "higher_is_better": False})
+    return rows
 
 
 def handcheck_gap(work: Path, name: str, condition: str, soil: str | None, shape: str | None,
@@ -246,6 +273,7 @@ def estimation_rows(work: Path, quick: bool = False) -> list[dict]:
                          "baseline": f"IR-only bias {b['ir']:+.2f} mm; target |bias| <= 0.5", "baseline_value": 0.5,
                          "ratio": abs(b["fused"]) / 0.5, "higher_is_better": False})
     rows += gap_rows(work, 20 if quick else 40, runs["flat-loose-ssc3"])
+    rows += cross_slope_rows(work, 32 if quick else 60)
     t = traffic_case(work, 40 if quick else 80)
     rows.append({"name": f"traffic.soil-tour.eta_rmse (held-out seed, {t['cycles']} cycles, fitted model)",
                  "value": t["eta_rmse"], "unit": "1", "baseline": "Eq. 11 with Table 6 (50 kg, R 15 cm); target 0.05",
