@@ -43,6 +43,7 @@ def run_scenario(
     traffic_config: str | Path | None = None,
     traffic_model: str | Path | None = None,
     vision_gap: str | Path | None = None,
+    level: str | Path | None = None,
     mcap: bool = True,
     foxglove_port: int | None = None,
 ) -> dict:
@@ -60,7 +61,8 @@ def run_scenario(
     estimation: the daemon's fusion and traffic stages (host/fusion/pipeline.py) with the wheel / traffic
     configuration and model files given (a bad file raises host.traffic.ConfigError / ModelError first), and
     vision's measurement model GAP.json (`wheelsink fusion derive-gap`; default DEFAULT_GAP; a bad file raises
-    host.fusion.vision_gap.GapFileError first).
+    host.fusion.vision_gap.GapFileError first), and the IMU's level offset LEVEL.json (`wheelsink fusion level`;
+    default none; a bad file raises host.fusion.level.LevelFileError first).
     """
     if camera:
         from hil_sim.cameras import parse_camera_spec
@@ -70,7 +72,8 @@ def run_scenario(
     if estimation:
         from host.fusion.pipeline import EstimationPipeline
 
-        pipeline = EstimationPipeline.from_files(traffic_config, traffic_model, vision_gap_path=vision_gap)
+        pipeline = EstimationPipeline.from_files(traffic_config, traffic_model, vision_gap_path=vision_gap,
+                                                 level_path=level)
     if link not in ("serial", "can"):
         raise ValueError(f"link must be 'serial' or 'can', not {link!r}")
     out_dir = Path(out_dir)
@@ -208,6 +211,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--traffic-model", metavar="MODEL.json", help="fitted model from `wheelsink calibrate-traffic`")
     p.add_argument("--vision-gap", metavar="GAP.json",
                    help="vision's measurement model from `wheelsink fusion derive-gap` (default: the built-in table)")
+    p.add_argument("--level", metavar="LEVEL.json",
+                   help="the IMU's level offset per wheel from `wheelsink fusion level` (default: none)")
     p.add_argument("--no-estimation", action="store_true", help="the daemon decodes and logs only")
     p.add_argument("--no-mcap", action="store_true", help="no run.mcap beside messages.jsonl")
     p.add_argument("--foxglove", type=int, metavar="PORT", help="serve the run live over Foxglove's WebSocket")
@@ -229,6 +234,7 @@ def run(args: argparse.Namespace) -> int:
                 print(f"\r{args.scenario}: {sim_s:.0f} / {args.duration:.0f} s simulated ({rate:.0f}x real time)",
                       end="", file=sys.stderr, flush=True)
     from hil_sim.cameras import parse_camera_spec
+    from host.fusion.level import LevelFileError
     from host.fusion.vision_gap import GapFileError
     from host.traffic import ConfigError, ModelError
 
@@ -244,13 +250,14 @@ def run(args: argparse.Namespace) -> int:
                                link=args.via, time_sync_period_s=1.0 if args.time_sync else 0.0,
                                camera=args.camera, on_step=progress, estimation=not args.no_estimation,
                                traffic_config=args.traffic_config, traffic_model=args.traffic_model,
-                               vision_gap=args.vision_gap, mcap=not args.no_mcap, foxglove_port=args.foxglove)
+                               vision_gap=args.vision_gap, level=args.level, mcap=not args.no_mcap,
+                               foxglove_port=args.foxglove)
         if progress:
             print(file=sys.stderr)
     except KeyboardInterrupt:
         print("interrupted: partial run written to", args.out, file=sys.stderr)
         return 130
-    except (ConfigError, ModelError, GapFileError) as e:
+    except (ConfigError, ModelError, GapFileError, LevelFileError) as e:
         print(f"wheelsink run: {e}", file=sys.stderr)
         return 2
     wall = time.monotonic() - t0

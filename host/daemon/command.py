@@ -37,6 +37,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--vision-gap", metavar="GAP.json",
                    help="vision's measurement model from `wheelsink fusion derive-gap` (default: the built-in table, "
                         "derived in the simulator; host/fusion/README.md)")
+    p.add_argument("--level", metavar="LEVEL.json",
+                   help="the IMU's level offset per wheel from `wheelsink fusion level` (default: none)")
     p.add_argument("--no-estimation", action="store_true", help="decode and log only (no fusion / traffic stages)")
     p.add_argument("--mcap", metavar="FILE.mcap", help="MCAP recording (default with --out: OUT/run.mcap)")
     p.add_argument("--no-mcap", action="store_true", help="no MCAP file")
@@ -70,6 +72,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"wheelsink daemon: {e}", file=sys.stderr)
         return 2
     if not args.no_estimation:
+        from host.fusion.level import LevelFileError
         from host.fusion.pipeline import EstimationPipeline, attach
         from host.fusion.vision_gap import GapFileError
         from host.traffic import ConfigError, ModelError
@@ -79,8 +82,9 @@ def run(args: argparse.Namespace) -> int:
             if est_log is None and log_path is not None:
                 est_log = log_path.with_suffix(".estimates.jsonl")
             attach(daemon, EstimationPipeline.from_files(args.traffic_config, args.traffic_model,
-                                                         vision_gap_path=args.vision_gap), est_log)
-        except (ConfigError, ModelError, GapFileError) as e:
+                                                         vision_gap_path=args.vision_gap,
+                                                         level_path=args.level), est_log)
+        except (ConfigError, ModelError, GapFileError, LevelFileError) as e:
             print(f"wheelsink daemon: {e}", file=sys.stderr)
             daemon.close()
             return 2

@@ -24,6 +24,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from host.fusion.filter import SinkageFusion
+from host.fusion.level import LevelCalibration
 from host.fusion.noise import FusionNoise
 from host.fusion.replay import VISION_DELAY_S
 from host.fusion.vision_gap import DEFAULT_GAP, VisionGapModel
@@ -37,8 +38,9 @@ log = logging.getLogger(__name__)
 class EstimationPipeline:
     def __init__(self, config: TrafficConfig | None = None, model: EtaModel | None = None,
                  noise: FusionNoise | None = None, emit: Callable[[dict], None] | None = None,
-                 vision_gap: VisionGapModel | None = DEFAULT_GAP):
+                 vision_gap: VisionGapModel | None = DEFAULT_GAP, level: LevelCalibration | None = None):
         self.cfg = config or TrafficConfig()
+        self.level = level  # the IMU's level offset per node (host/fusion/level.py); None: zero
         self.vision_gap = vision_gap  # vision's measurement model (host/fusion/vision_gap.py)
         self.vision_gap_source = ("DEFAULT_GAP" if vision_gap is DEFAULT_GAP
                                   else None if vision_gap is None else "given")
@@ -68,15 +70,19 @@ class EstimationPipeline:
 
     @classmethod
     def from_files(cls, config_path: str | Path | None = None, model_path: str | Path | None = None,
-                   vision_gap_path: str | Path | None = None, **kw) -> EstimationPipeline:
-        """Raises host.traffic.ConfigError / ModelError, host.fusion.vision_gap.GapFileError with a one-line
-        reason. Without a vision-gap file: DEFAULT_GAP."""
+                   vision_gap_path: str | Path | None = None, level_path: str | Path | None = None,
+                   **kw) -> EstimationPipeline:
+        """Raises host.traffic.ConfigError / ModelError, host.fusion.vision_gap.GapFileError,
+        host.fusion.level.LevelFileError with a one-line reason. Without a vision-gap file: DEFAULT_GAP; without a
+        level file: no level offset."""
         cfg = load_config(Path(config_path)) if config_path else TrafficConfig()
         model = None
         if model_path:
             model = EtaModel.load(Path(model_path), cfg.mass_kg, cfg.radius_m, cfg.model_kind)
         if vision_gap_path:
             kw["vision_gap"] = VisionGapModel.load(vision_gap_path)
+        if level_path:
+            kw["level"] = LevelCalibration.load(level_path)
         pipe = cls(cfg, model, **kw)
         if vision_gap_path:
             pipe.vision_gap_source = str(vision_gap_path)
@@ -85,7 +91,8 @@ class EstimationPipeline:
     def _stages(self, key: str, node: int | None) -> tuple[SinkageFusion, TrafficStage]:
         f = self.fusion.get(key)
         if f is None:
-            f = self.fusion[key] = SinkageFusion(node, self.noise, self.cfg.geometry, vision_gap=self.vision_gap)
+            f = self.fusion[key] = SinkageFusion(node, self.noise, self.cfg.geometry, vision_gap=self.vision_gap,
+                                                 level=self.level.offset(node) if self.level else None)
             self.traffic[key] = TrafficStage(node, self.cfg, self.model)
         if node is not None:
             f.node = self.traffic[key].node = node
@@ -209,7 +216,8 @@ class EstimationPipeline:
                                "n": len(lat)},
                 "process_ms": {"p50": pct(self.process_ms, 50), "p99": pct(self.process_ms, 99)},
                 "model": None if self.model is None else self.model.source,
-                "vision_gap": self.vision_gap_source}
+                "vision_gap": self.vision_gap_source,
+                "level": None if self.level is None else self.level.source}
 
 
 def attach(daemon, pipeline: EstimationPipeline, log_path: Path | None = None) -> None:

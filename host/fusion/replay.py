@@ -11,6 +11,7 @@ from collections.abc import Iterable
 
 from host.fusion.filter import HISTORY_MAX_S, SinkageFusion
 from host.fusion.geometry import IrGeometry
+from host.fusion.level import LevelCalibration
 from host.fusion.noise import FusionNoise
 from host.fusion.vision_gap import DEFAULT_GAP, VisionGapModel
 
@@ -21,8 +22,8 @@ VISION_DELAY_S = 0.3
 
 def replay(messages: Iterable[dict], vision: Iterable[dict] = (), delay_s: float = VISION_DELAY_S,
            noise: FusionNoise | None = None, geometry: IrGeometry | None = None,
-           vision_gap: VisionGapModel | None = DEFAULT_GAP, max_history_s: float = HISTORY_MAX_S
-           ) -> tuple[list[dict], list[dict], dict[int, SinkageFusion]]:
+           vision_gap: VisionGapModel | None = DEFAULT_GAP, max_history_s: float = HISTORY_MAX_S,
+           level: LevelCalibration | None = None) -> tuple[list[dict], list[dict], dict[int, SinkageFusion]]:
     """(FUSED records, FUSED_CYCLE records, filter per node)."""
     # per node: arrival is on that node's MCU time base, so a result is due when *its* wheel's telemetry reaches
     # it (the other wheel's records, read in receipt order, can lead by up to a second)
@@ -41,7 +42,8 @@ def replay(messages: Iterable[dict], vision: Iterable[dict] = (), delay_s: float
 
     def filt(node: int) -> SinkageFusion:
         if node not in filters:
-            filters[node] = SinkageFusion(node, noise, geometry, vision_gap=vision_gap, max_history_s=max_history_s)
+            filters[node] = SinkageFusion(node, noise, geometry, vision_gap=vision_gap, max_history_s=max_history_s,
+                                          level=level.offset(node) if level else None)
         return filters[node]
 
     for m in messages:
