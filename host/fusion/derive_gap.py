@@ -37,6 +37,7 @@ from typing import Any
 
 import numpy as np
 
+from host.cli import number
 from host.fusion.vision_gap import DEFAULT_KNOTS_DEG, VisionGapModel, fit_vision_gap, knot_support
 
 HANDCHECK_COLUMNS = ("image", "theta_w_deg", "pitch_deg", "sinkage_mm")
@@ -231,11 +232,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--calib", required=True, metavar="CALIB.json",
                    help="the camera's wheel-leg calibration (`wheelsink vision calibrate --method vbds`)")
     p.add_argument("--out", required=True, metavar="GAP.json", help="the table to write (for --vision-gap)")
-    p.add_argument("--min-frames-per-knot", type=float, default=3.0,
+    p.add_argument("--min-frames-per-knot", type=number(float, 0.0, 1e6), default=3.0,
                    help="frames (hat-function weight) each 6° knot needs (default 3)")
     p.add_argument("--fill-sparse-knots", action="store_true",
                    help="let the fit's smoothness fill knots with fewer frames (listed in the output and GAP.json)")
-    p.add_argument("--min-sinkage-mm", type=float, default=5.0,
+    p.add_argument("--min-sinkage-mm", type=number(float, 0.0, MAX_SINKAGE_MM), default=5.0,
                    help="frames shallower than this carry no information on a relative gap (default 5)")
 
 
