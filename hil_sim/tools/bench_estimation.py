@@ -5,6 +5,8 @@
   (target |bias| ≤ 0.5 mm). Vision comes from the daemon's vision stage (`vision.jsonl`) when the run has one;
   otherwise from a stand-in, labelled as such in the row: the camera frames' true sinkage + N(0, 1.6 mm)
   ([WL] Table 3), 5 Hz, delivered 0.3 s after capture, run through the same fusion code off line.
+- Cross slope on `cross-slope-ssc3` (±5°), node 1, without a camera and with it: the fused bias on each cross-slope
+  section vs IR alone in the same run (the cross-slope state c from the body roll, host/fusion/README.md).
 - Trafficability on `soil-tour`: MODEL.json fitted by `calibrate-traffic` on one seed, scored on another
   (held out): ηd RMSE and class accuracy vs Eq. 11 with the paper's Table 6 row on the same cycles.
 - Vision gap g(θW) by the host procedure (`wheelsink fusion derive-gap`, host/fusion/derive_gap.py) on a data set's
@@ -19,10 +21,11 @@
 
 from __future__ import annotations
 
-import contextlib
 import csv
 import json
 import math
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -85,7 +88,8 @@ def fusion_case(scenario: str, duration_s: float, work: Path, seed: int = 3, cam
 
 def fusion_errors(run: Path, seed: int = 3, vision_gap: VisionGapModel | None = DEFAULT_GAP) -> dict:
     """Node 1's 50 Hz IR, vision (sample and hold) and fused RMSE against the truth, the run's vision replayed
-    through the fusion with `vision_gap`; the fused and IR bias per tilted section."""
+    through the fusion with `vision_gap` (none in the run: IR only); the fused and IR bias per tilted section
+    (a slope or a cross slope, sim_summary.json)."""
     msgs = [m for m in _jsonl(run / "messages.jsonl") if m.get("msg") in ("STATE", "STANCE_EVENT")]
     vision, vsrc = _vision_records(run, seed)
     steps = replay(msgs, vision, delay_s=VISION_DELAY_S, vision_gap=vision_gap)[0]
@@ -109,6 +113,10 @@ def fusion_errors(run: Path, seed: int = 3, vision_gap: VisionGapModel | None = 
         e_v.append(vz[int(vt[j])] - z if j >= 0 else math.nan)
         sec.append((r["section"], float(r["slope_deg"])))
     sec_names = {s for s, slope in sec if slope != 0}
+    summary_p = run / "sim_summary.json"
+    if summary_p.exists():
+        sec_names |= {x["name"] for x in json.loads(summary_p.read_text()).get("sections") or ()
+                      if x.get("cross_slope_deg")}
     bias = {}
     for name in sorted(sec_names):
         sel = [i for i, (s, _) in enumerate(sec) if s == name]
@@ -117,22 +125,41 @@ def fusion_errors(run: Path, seed: int = 3, vision_gap: VisionGapModel | None = 
             "vision_source": vsrc, "tilted_bias_mm": bias}
 
 
+def cross_slope_rows(work: Path, duration_s: float, seed: int = 3) -> list[dict]:
+    """`cross-slope-ssc3` (±5° cross slopes), node 1, once without a camera (IR only: the cross-slope state from the
+    body roll alone) and once with it: the fused bias on each cross-slope section vs IR alone in the same run."""
+    rows = []
+    for label, camera in (("IR only", None), ("camera", "wheelleg:normal")):
+        run = work / f"cross-slope-ssc3-{'ir' if camera is None else 'camera'}"
+        run_scenario("cross-slope-ssc3", run, duration_s, SimOptions(seed=seed), camera=camera, mcap=False)
+        f = fusion_errors(run, seed)
+        rows.append({"name": f"fusion.cross-slope-ssc3.sinkage_rmse_mm (node 1, {label})", "value": f["fused"],
+                     "unit": "mm", "baseline": f"IR alone in the same run {f['ir']:.2f}"
+                     + ("" if f["vision"] is None else f", vision-only {f['vision']:.2f}"),
+                     "baseline_value": f["ir"], "ratio": f["fused"] / f["ir"], "higher_is_better": False})
+        for name, b in f["tilted_bias_mm"].items():
+            rows.append({"name": f"fusion.cross-slope-ssc3.{name}.sinkage_bias_mm (node 1, {label})",
+                         "value": b["fused"], "unit": "mm", "baseline": f"IR alone in the same run {b['ir']:+.2f} mm",
+                         "baseline_value": b["ir"], "ratio": abs(b["fused"]) / abs(b["ir"]),
+                         "higher_is_better": False})
+    return rows
+
+
 def handcheck_gap(work: Path, name: str, condition: str, soil: str | None, shape: str | None,
                   n: int = 150, seed: int = 100) -> tuple[VisionGapModel, VisionGapModel]:
     """(g by `wheelsink fusion derive-gap` on a hand-check data set of this world, g fitted on the same frames'
     Eq. 5 truth: the renderer's exact interface, no image processing). 45 mm deep (loose SSC-3), 5 Hz."""
     from hil_sim.cameras.export import export
-    from host.cli import main as wheelsink
     from host.fusion.vision_gap import fit_vision_gap
 
     ds = work / f"handcheck-{name}"
     side = json.loads(export("wheelleg", condition, n, ds, seed=seed, soil=soil, shape=shape,
                              drive_kwargs={"sinkage_mid_mm": 45.0}).read_text())
     gap = work / f"gap-{name}.json"
-    with open(work / f"derive-gap-{name}.txt", "w") as log, contextlib.redirect_stdout(log), \
-            contextlib.redirect_stderr(log):  # the command's summary, kept beside the table
-        rc = wheelsink(["fusion", "derive-gap", str(ds / "handcheck.csv"), "--calib",
-                        str(ds / "vision_calibration.json"), "--out", str(gap)])
+    with open(work / f"derive-gap-{name}.txt", "w") as log:  # the command's summary, kept beside the table
+        rc = subprocess.run([sys.executable, "-m", "host.cli", "fusion", "derive-gap", str(ds / "handcheck.csv"),
+                             "--calib", str(ds / "vision_calibration.json"), "--out", str(gap)],
+                            stdout=log, stderr=subprocess.STDOUT, timeout=600).returncode
     if rc:
         raise RuntimeError(f"wheelsink fusion derive-gap failed on {ds} (status {rc}): {work}/derive-gap-{name}.txt")
     fr = side["frames"]
@@ -151,7 +178,7 @@ def gap_rows(work: Path, duration_s: float, default_run: Path) -> list[dict]:
                  "value": err, "unit": "1 (of sinkage)", "baseline": f"DEFAULT_GAP's {err_default:.3f}",
                  "baseline_value": err_default, "ratio": err / err_default, "higher_is_better": False})
     varied = fusion_case("flat-loose-ssc3", duration_s, work, camera=VARIED_CAMERA, name="flat-loose-ssc3-varied")
-    for label, g in (("its own derive-gap g", own), ("DEFAULT_GAP", DEFAULT_GAP)):
+    for label, g in (("its own derive-gap g", own), ("DEFAULT_GAP", DEFAULT_GAP), ("no gap model", None)):
         f = fusion_errors(varied["run"], vision_gap=g)
         better = min(f["ir"], f["vision"])
         rows.append({"name": f"fusion.flat-loose-ssc3.varied-world.sinkage_rmse_mm (node 1, {VARIED_CAMERA}, "
@@ -246,6 +273,7 @@ def estimation_rows(work: Path, quick: bool = False) -> list[dict]:
                          "baseline": f"IR-only bias {b['ir']:+.2f} mm; target |bias| <= 0.5", "baseline_value": 0.5,
                          "ratio": abs(b["fused"]) / 0.5, "higher_is_better": False})
     rows += gap_rows(work, 20 if quick else 40, runs["flat-loose-ssc3"])
+    rows += cross_slope_rows(work, 32 if quick else 60)
     t = traffic_case(work, 40 if quick else 80)
     rows.append({"name": f"traffic.soil-tour.eta_rmse (held-out seed, {t['cycles']} cycles, fitted model)",
                  "value": t["eta_rmse"], "unit": "1", "baseline": "Eq. 11 with Table 6 (50 kg, R 15 cm); target 0.05",

@@ -37,6 +37,7 @@ from typing import Any
 
 import numpy as np
 
+from host.cli import number
 from host.fusion.vision_gap import DEFAULT_KNOTS_DEG, VisionGapModel, fit_vision_gap, knot_support
 
 HANDCHECK_COLUMNS = ("image", "theta_w_deg", "pitch_deg", "sinkage_mm")
@@ -97,7 +98,7 @@ def read_handcheck(path: str | Path, report: GapReport) -> list[HandCheckRow]:
     """The usable rows of one hand-check CSV; each other row goes to report.bad_rows as FILE:LINE: reason."""
     p = Path(path)
     try:
-        with open(p, newline="") as f:
+        with open(p, newline="", encoding="utf-8-sig") as f:  # a spreadsheet's byte-order mark is not a column name
             text = f.read()
     except (OSError, UnicodeDecodeError) as e:
         raise GapProcedureError(f"cannot read {p}: {getattr(e, 'strerror', None) or e}") from None
@@ -144,8 +145,10 @@ def measure_rows(rows: Sequence[HandCheckRow], calib: dict, report: GapReport
     th, z, zv = [], [], []
     for r in rows:
         img, why = read_image(str(r.image))
-        res = (wheelleg.measure(img, cal, pitch_rad=math.radians(r.pitch_deg)) if img is not None
-               else None)
+        try:
+            res = wheelleg.measure(img, cal, pitch_rad=math.radians(r.pitch_deg)) if img is not None else None
+        except Exception as e:  # a defect in one image's measurement must not lose the others
+            res, why = None, f"internal error: {type(e).__name__}: {e}"
         if res is None or res.sinkage_mm is None:
             reason = why if res is None else (res.reason or "no measurement")
             report.refused.append(f"{r.where} {r.image.name}: {reason}")
@@ -229,11 +232,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--calib", required=True, metavar="CALIB.json",
                    help="the camera's wheel-leg calibration (`wheelsink vision calibrate --method vbds`)")
     p.add_argument("--out", required=True, metavar="GAP.json", help="the table to write (for --vision-gap)")
-    p.add_argument("--min-frames-per-knot", type=float, default=3.0,
+    p.add_argument("--min-frames-per-knot", type=number(float, 0.0, 1e6), default=3.0,
                    help="frames (hat-function weight) each 6° knot needs (default 3)")
     p.add_argument("--fill-sparse-knots", action="store_true",
                    help="let the fit's smoothness fill knots with fewer frames (listed in the output and GAP.json)")
-    p.add_argument("--min-sinkage-mm", type=float, default=5.0,
+    p.add_argument("--min-sinkage-mm", type=number(float, 0.0, MAX_SINKAGE_MM), default=5.0,
                    help="frames shallower than this carry no information on a relative gap (default 5)")
 
 
