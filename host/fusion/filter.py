@@ -168,17 +168,18 @@ class SinkageFusion:
                      q_c ** 2 * dt_s])
         return F, Q
 
-    def _init_state(self, z0: float | None, pitch: float, roll: float) -> None:
+    def _init_state(self, z0: float | None, pitch: float) -> None:
         # ζ's prior is uninformative (centred on the first IR reading, which is then applied as a measurement, not
         # counted twice) and independent of b's prior N(0, σ_b²): the IR measures only ζ + b, so whatever it reads
         # goes to ζ and b keeps its prior until vision observes it. A prior ζ ~ N(z0, σ_IR² + σ_b²) instead was a
         # second, b-free reading of ζ: the IR's later departures from its first (noisy) frame were split about
         # half into b, which then stayed (τ_b = 200 s) and shifted the IR-only fused level by ~1 mm.
-        # The slopes start from this one frame's attitude: not a stance cycle's mean, so as wide as the hubs' rise and
-        # fall makes it (noise.py, initial_slope_sd_rad), until the first window's mean a cycle later.
+        # The slopes until the first window's mean a stance cycle later: s from this one frame's pitch, c level (0). One
+        # frame's roll is no estimate of the cross slope: the hubs' rise and fall puts ±5° on it (2.7° rms), more than
+        # the cross slopes themselves, and Δy·c goes straight into ζ (a 2.6° first roll put −4.6 mm on the first
+        # cycle). Both as wide as that oscillation (noise.py, initial_slope_sd_rad).
         n = self.noise
-        self.kf.x = np.array([z0 if z0 is not None else 0.0, 0.0, math.tan(pitch - self.level.pitch_rad),
-                              math.tan(roll - self.level.roll_rad)])
+        self.kf.x = np.array([z0 if z0 is not None else 0.0, 0.0, math.tan(pitch - self.level.pitch_rad), 0.0])
         self.kf.P = np.diag([n.initial_sinkage_sd_mm ** 2, n.ir_bias_sd_mm ** 2,
                              math.tan(n.initial_slope_sd_rad) ** 2, math.tan(n.initial_slope_sd_rad) ** 2])
         self._initialised = True
@@ -279,8 +280,7 @@ class SinkageFusion:
                 meas.append(("attitude_roll", math.tan(mean_roll), np.array([0.0, 0.0, 0.0, 1.0]),
                              math.tan(self.noise.attitude_roll_sd_rad) ** 2))
         if not self._initialised:
-            self._init_state(float(sink) if verdict.usable else None, pitch if math.isfinite(pitch) else 0.0,
-                             roll if math.isfinite(roll) else 0.0)
+            self._init_state(float(sink) if verdict.usable else None, pitch if math.isfinite(pitch) else 0.0)
         node = _Node(t_us, meas, dls=int(rec.get("phase") or 0) not in SLS_PHASES,
                      ir_distance_mm=zir if finite else None, theta_w_rad=tw if finite else None,
                      dy_mm=dy if finite else None)
