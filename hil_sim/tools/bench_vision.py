@@ -38,6 +38,9 @@ PI_FACTOR_COMPILED = 4.0
 PI_FACTOR_PYTHON = 6.0
 WL_SBC_FPS = 1.31  # [WL] Table 5: VBDS on the 700 MHz ARM11
 SPEED_REPEATS = 7  # interleaved VBDS / Canny timing repeats (the medians are reported)
+# Speed frames: the first flat frames of every condition alike (the first 40 flat frames were all
+# normal and dark-led at 20 frames a cell, the two cheapest conditions).
+SPEED_FRAMES_PER_CONDITION = 8
 
 
 def _row(name: str, value: float, unit: str, baseline: str, baseline_value: float, higher: bool) -> dict:
@@ -90,7 +93,7 @@ def wheelleg_rows(n: int) -> list[dict]:
                 st = drive.state(0.37 * i + 0.05)
                 st = dataclasses.replace(st, pitch_rad=st.pitch_rad + math.radians(slope))
                 fr = cam.render(st, i)
-                if tag == "flat" and len(timing_frames) < 40:
+                if tag == "flat" and i < SPEED_FRAMES_PER_CONDITION:
                     timing_frames.append((fr.image, fr.truth.pitch_rad))
                 gaps.append(fr.truth.visible_sinkage_mm - fr.truth.sinkage_mm)
                 for m in e:
