@@ -141,6 +141,9 @@ def _wrap(a: float) -> float:
 # the stripes' presence across a band or a spoke is scored (several samples per period still).
 FINE_STEP_PX = 0.5
 SEARCH_STEP_PX = 1.0
+# Across a band (band edges, centres): the lateral stripe amplitude is smooth over a pixel or two, and
+# its half-level crossings are interpolated.
+LATERAL_STEP_PX = 1.0
 
 
 def _odd_samples(period_px: float, step_px: float = FINE_STEP_PX) -> tuple[int, float]:
@@ -339,7 +342,7 @@ def _split_bands(gray: np.ndarray, blob: Side, period_px: float, band_px: float,
     lateral profile reaches as far along the blob as the axis refinement's stretches, which are then
     read from it (no second sampling)."""
     lo, hi = blob.lat_edges
-    lams = np.arange(lo - 0.5 * band_px, hi + 0.5 * band_px + 1e-6, 0.5)
+    lams = np.arange(lo - 0.5 * band_px, hi + 0.5 * band_px + 1e-6, LATERAL_STEP_PX)
     m, step = _odd_samples(period_px, SEARCH_STEP_PX)
     r0, r1 = blob.rho_range
     top0 = r0 + period_px
