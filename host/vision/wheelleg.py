@@ -285,29 +285,31 @@ def _cut_hub(merged: np.ndarray, hub_px: tuple[float, float] | None, hub_cut_px:
     return out
 
 
-def _blob_axis(c: np.ndarray, hub_px: tuple[float, float] | None, band_px: float,
-               s: WheelLegSettings, down_rad: float | None = None,
+def _blob_axis(cp: np.ndarray, scale: float, offset: np.ndarray, hub_px: tuple[float, float] | None,
+               band_px: float, s: WheelLegSettings, down_rad: float | None = None,
                max_from_down_rad: float = math.pi) -> Side | None:
     """An elongated merged-edge blob (one leg side, or a whole leg whose sides merged) as an axis;
     None for a blob too small, not elongated, or (with `down_rad`) further than `max_from_down_rad`
-    from straight down. The cheap tests come first (the contour's area, its fitted line's angle)."""
-    area = float(cv2.contourArea(c))
+    from straight down. `cp`: the contour in pooled pixels, full-resolution pixels = cp * scale +
+    offset (the line fit, the rectangle and the area are equivariant: computed on cp). The cheap tests
+    come first (the contour's area, its fitted line's angle)."""
+    area = float(cv2.contourArea(cp)) * scale * scale
     if area < 0.5 * band_px * s.min_side_length_px:
         return None
-    pts = c.reshape(-1, 2).astype(np.float32)
-    vx, vy, x0, y0 = cv2.fitLine(pts, cv2.DIST_L2, 0, 0.01, 0.01).ravel()
+    vx, vy, x0, y0 = cv2.fitLine(cp, cv2.DIST_L2, 0, 0.01, 0.01).ravel()
     d = np.array([vx, vy], np.float64)
-    p0 = np.array([x0, y0], np.float64)
+    p0 = np.array([x0, y0], np.float64) * scale + offset
     d = _orient(d, p0, hub_px)
     theta = math.atan2(-d[0], d[1])
     if down_rad is not None and abs(_wrap(theta - down_rad)) > max_from_down_rad:
         return None
-    (cu, cv_), (w, h), _ = cv2.minAreaRect(c)
-    long_, short = max(w, h), min(w, h)
+    _, (w, h), _ = cv2.minAreaRect(cp)
+    long_, short = scale * max(w, h), scale * min(w, h)
     if long_ < s.min_side_length_px or short < 0.3 * band_px or short > 7.0 * band_px or long_ < 2.5 * short:
         return None
+    c = cp.astype(np.float32) * scale + offset  # in full-resolution pixels
     n = np.array([math.cos(theta), math.sin(theta)])
-    rl = (pts - p0) @ np.stack([d, n], axis=1)
+    rl = (c.reshape(-1, 2) - p0) @ np.stack([d, n], axis=1)
     rho, lam = rl[:, 0], rl[:, 1]
     sd = Side(p0, d, n, (float(rho.min()), float(rho.max())), area, 0.0, c)
     sd.lat_edges = (float(lam.min()), float(lam.max()))
@@ -516,10 +518,10 @@ def detect(img: np.ndarray, period_px: float, band_px: float, hub_px: tuple[floa
                 if keep_images:
                     contours.append(cp.astype(np.float32) * k + pool_offset)
                 continue
-            c = cp.astype(np.float32) * k + pool_offset  # pooled pixel centres in full-resolution pixels
             if keep_images:
-                contours.append(c)
-            blob = _blob_axis(c, hub_px, band_px, settings, down_rad, max_from_down_rad + math.radians(5))
+                contours.append(cp.astype(np.float32) * k + pool_offset)  # pooled pixel centres, full-res px
+            blob = _blob_axis(cp, k, pool_offset, hub_px, band_px, settings, down_rad,
+                              max_from_down_rad + math.radians(5))
             if blob is None:
                 continue
             if hub_px is not None and separation_px and not _may_hold_spoke_side(blob, hub_px, separation_px, band_px):
