@@ -765,15 +765,20 @@ class WheelLegCalibration:
     leg_spacing_deg: float | None = None  # angle between neighbouring legs (360 / number of legs)
 
     def stance_roi(self, pitch_rad: float) -> tuple[int, int, int, int] | None:
-        """Bounding box (x0, y0, x1, y1) of the sector the stance leg can occupy (with a margin)."""
+        """Bounding box (x0, y0, x1, y1) of the sector the stance leg can occupy: from the hub cut to a
+        band width past the leg end, within max_from_down_rad of down, widened by the leg's half width
+        and a band (the edge stages need the leg's blob, not the soil around it: the interface is
+        sampled on the whole frame)."""
         if self.hub_px is None or self.end_radius_px is None:
             return None
         w, h = self.image_size_px
-        margin = (self.side_separation_px or 2 * self.band_width_px) + 2 * self.band_width_px
-        r = self.end_radius_px + margin
+        band = self.band_width_px
+        margin = 0.5 * (self.side_separation_px or 2 * band) + 1.5 * band
+        r_in = max(0.0, (self.hub_cut_px or 0.0) - band)
+        r_out = self.end_radius_px + band
         a = np.linspace(pitch_rad - self.max_from_down_rad, pitch_rad + self.max_from_down_rad, 9)
-        us = np.concatenate([[self.hub_px[0]], self.hub_px[0] - r * np.sin(a)])
-        vs = np.concatenate([[self.hub_px[1]], self.hub_px[1] + r * np.cos(a)])
+        us = np.concatenate([self.hub_px[0] - r_in * np.sin(a), self.hub_px[0] - r_out * np.sin(a)])
+        vs = np.concatenate([self.hub_px[1] + r_in * np.cos(a), self.hub_px[1] + r_out * np.cos(a)])
         x0, x1 = int(max(0, us.min() - margin)), int(min(w, us.max() + margin + 1))
         y0, y1 = int(max(0, vs.min() - margin)), int(min(h, vs.max() + margin + 1))
         return (x0, y0, x1, y1) if x1 - x0 > 16 and y1 - y0 > 16 else None
