@@ -154,8 +154,16 @@ def _odd_samples(period_px: float, step_px: float = FINE_STEP_PX) -> tuple[int, 
 
 
 def _sample(gray: np.ndarray, pts_u: np.ndarray, pts_v: np.ndarray) -> np.ndarray:
-    return cv2.remap(gray, pts_u.astype(np.float32), pts_v.astype(np.float32), cv2.INTER_LINEAR,
-                     borderMode=cv2.BORDER_CONSTANT, borderValue=0).astype(np.float32)
+    return cv2.remap(gray, pts_u.astype(np.float32, copy=False), pts_v.astype(np.float32, copy=False),
+                     cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0).astype(np.float32)
+
+
+def _line_points(u0: np.ndarray, v0: np.ndarray, du: float, dv: float,
+                 rho: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Sample points (u0 + rho du, v0 + rho dv) of lines starting at (u0, v0) (columns), rho along the
+    rows; built in float32 (what remap takes; its sub-pixel grid is 1/32 px)."""
+    r = rho.astype(np.float32, copy=False)
+    return (u0.astype(np.float32)[:, None] + r * np.float32(du), v0.astype(np.float32)[:, None] + r * np.float32(dv))
 
 
 @functools.lru_cache(maxsize=64)
@@ -180,8 +188,8 @@ def _modulation(prof: np.ndarray, period_px: float, step_px: float, m: int) -> n
 def _axis_profile(gray: np.ndarray, side: Side, lams: np.ndarray, rho0: float, rho1: float,
                   step: float) -> np.ndarray:
     rho = np.arange(rho0, rho1, step)
-    pu = side.p0[0] + rho[None, :] * side.d[0] + lams[:, None] * side.n[0]
-    pv = side.p0[1] + rho[None, :] * side.d[1] + lams[:, None] * side.n[1]
+    pu, pv = _line_points(side.p0[0] + lams * side.n[0], side.p0[1] + lams * side.n[1], side.d[0], side.d[1],
+                          rho[None, :])
     return _sample(gray, pu, pv)
 
 
@@ -411,9 +419,8 @@ def _band_centres(gray: np.ndarray, sd: Side, rho_cs: tuple[float, ...], half_le
     nl = lams.size
     if len({r.size for r in rhos}) == 1:
         rho = np.concatenate([np.broadcast_to(r, (nl, r.size)) for r in rhos])
-        lam = np.tile(lams, len(rhos))[:, None]
-        pu = sd.p0[0] + rho * sd.d[0] + lam * sd.n[0]
-        pv = sd.p0[1] + rho * sd.d[1] + lam * sd.n[1]
+        lam = np.tile(lams, len(rhos))
+        pu, pv = _line_points(sd.p0[0] + lam * sd.n[0], sd.p0[1] + lam * sd.n[1], sd.d[0], sd.d[1], rho)
         mods = np.split(_modulation(_sample(gray, pu, pv), period_px, step, m), len(rhos))
     else:  # float rounding gave the stretches different lengths
         mods = [_modulation(_axis_profile(gray, sd, lams, r[0], r[-1] + 0.5 * step, step), period_px, step, m)
@@ -577,10 +584,11 @@ def spoke_search(gray: np.ndarray, hub_px: tuple[float, float], separation_px: f
 
     def scores(thetas: np.ndarray) -> np.ndarray:
         # Both band lines of every angle in one sampling and one demodulation (rows: line, angle).
-        c, s_ = np.tile(np.cos(thetas), 2)[:, None], np.tile(np.sin(thetas), 2)[:, None]
-        lr = np.repeat(band_lines, thetas.size)[:, None]
-        pu = hub[0] - rho[None, :] * s_ + lr * c
-        pv = hub[1] + rho[None, :] * c + lr * s_
+        c, s_ = np.tile(np.cos(thetas), 2), np.tile(np.sin(thetas), 2)
+        lr = np.repeat(band_lines, thetas.size)
+        r = rho.astype(np.float32)[None, :]
+        pu = (hub[0] + lr * c).astype(np.float32)[:, None] - r * s_.astype(np.float32)[:, None]
+        pv = (hub[1] + lr * s_).astype(np.float32)[:, None] + r * c.astype(np.float32)[:, None]
         mod = _modulation(_sample(gray, pu, pv), period_px, step, m)
         med = _row_medians(mod[:, m:-m])
         return np.minimum(med[:thetas.size], med[thetas.size:])
