@@ -304,13 +304,16 @@ def _blob_axis(cp: np.ndarray, scale: float, offset: np.ndarray, hub_px: tuple[f
     area = float(cv2.contourArea(cp)) * scale * scale
     if area < 0.5 * band_px * s.min_side_length_px:
         return None
-    vx, vy, x0, y0 = cv2.fitLine(cp, cv2.DIST_L2, 0, 0.01, 0.01).ravel()
-    d = np.array([vx, vy], np.float64)
-    p0 = np.array([x0, y0], np.float64) * scale + offset
-    d = _orient(d, p0, hub_px)
-    theta = math.atan2(-d[0], d[1])
+    vx, vy, x0, y0 = cv2.fitLine(cp, cv2.DIST_L2, 0, 0.01, 0.01).ravel().tolist()
+    u0, v0 = x0 * scale + float(offset[0]), y0 * scale + float(offset[1])
+    # Oriented away from the hub (without one: down), on plain floats (most blobs stop at the angle).
+    if (vx * (u0 - hub_px[0]) + vy * (v0 - hub_px[1]) < 0) if hub_px is not None else vy < 0:
+        vx, vy = -vx, -vy
+    theta = math.atan2(-vx, vy)
     if down_rad is not None and abs(_wrap(theta - down_rad)) > max_from_down_rad:
         return None
+    d = np.array([vx, vy], np.float64)
+    p0 = np.array([u0, v0], np.float64)
     _, (w, h), _ = cv2.minAreaRect(cp)
     long_, short = scale * max(w, h), scale * min(w, h)
     if long_ < s.min_side_length_px or short < 0.3 * band_px or short > 7.0 * band_px or long_ < 2.5 * short:
@@ -336,12 +339,6 @@ def _may_hold_spoke_side(blob: Side, hub_px: tuple[float, float], separation_px:
     reach_px = abs(float(rel @ blob.d)) + blob.rho_range[1] - blob.rho_range[0]
     slack = 2.0 * band_px + math.tan(math.radians(8)) * reach_px
     return any(max(0.0, a - t, t - b) <= slack for t in (0.5 * separation_px, -0.5 * separation_px))
-
-
-def _orient(d: np.ndarray, p0: np.ndarray, hub_px: tuple[float, float] | None) -> np.ndarray:
-    if hub_px is not None:
-        return -d if float(np.dot(p0 - np.asarray(hub_px), d)) < 0 else d
-    return -d if d[1] < 0 else d
 
 
 def _split_bands(gray: np.ndarray, blob: Side, period_px: float, band_px: float,
