@@ -222,11 +222,15 @@ def _falling_crossings(r: np.ndarray, start: int, frac: float, guard: int, ref_e
     idx = np.flatnonzero(ok)
     if idx.size == 0:
         return out
-    thr = np.empty(idx.size)
-    for q, i in enumerate(idx.tolist()):
-        lo = max(int(st[i]), int(k[i]) - 6 * guard)
-        hi = max(lo + 1, int(k[i]) - guard)
-        thr[q] = frac * _med(r[i, lo:hi])
+    lo = np.maximum(st[idx], k[idx] - 6 * guard)
+    hi = np.maximum(lo + 1, k[idx] - guard)
+    width = hi - lo
+    if np.all(width == width[0]):  # the usual case: one window width, one gather and one partition
+        w = int(width[0])
+        win = r[idx[:, None], lo[:, None] + np.arange(w)]
+        thr = frac * np.partition(win, w // 2, axis=1)[:, w // 2].astype(np.float64)
+    else:
+        thr = np.array([frac * _med(r[i, a:b]) for i, a, b in zip(idx.tolist(), lo.tolist(), hi.tolist(), strict=True)])
     j0 = np.maximum(st[idx] + 1, k[idx] - 2 * guard)
     fall = (r[idx] < thr.astype(np.float32)[:, None]) & (cols >= j0[:, None])
     has = fall.any(axis=1)
@@ -693,12 +697,12 @@ def _pair(sides: list[Side], band_px: float, separation_px: float | None) -> lis
 
 
 # ---------------------------------------------------------------------------- interface per side
-def _line_fit(x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """Least-squares line y = a x + b as np.polyfit(x, y, 1) gives it (closed form: a few points)."""
-    xm, ym = float(x.mean()), float(y.mean())
+def _line_fit(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
+    """Least-squares line y = a x + b, (a, b) as np.polyfit(x, y, 1) gives them (closed form: a few points)."""
+    xm, ym = float(x.sum()) / x.size, float(y.sum()) / y.size
     dx = x - xm
     a = float(dx @ (y - ym)) / float(dx @ dx)
-    return np.array([a, ym - a * xm])
+    return a, ym - a * xm
 
 
 def locate_side(gray: np.ndarray, side: Side, period_px: float, band_px: float, reach_px: float,
@@ -715,7 +719,7 @@ def locate_side(gray: np.ndarray, side: Side, period_px: float, band_px: float, 
     # Stripe ends along lines inside the band.
     margin = min(1.0, 0.2 * (e_hi - e_lo))
     nl = 7
-    lines = np.linspace(e_lo + margin, e_hi - margin, nl)
+    lines = e_lo + margin + np.arange(nl) * ((e_hi - e_lo - 2 * margin) / (nl - 1))
     prof = _axis_profile(gray, side, lines, top0, r1 + reach_px, step)
     ref_end = int((r1 - top0) / step) if reach_px > (r1 - r0) else None
     mod = _modulation(prof, period_px, step, m)
@@ -724,19 +728,21 @@ def locate_side(gray: np.ndarray, side: Side, period_px: float, band_px: float, 
     if found.sum() < 3:
         return False
     lam_a, rho_a = lines[found], top0 + xs[found] * step
-    coef = _line_fit(lam_a, rho_a)
-    res = rho_a - np.polyval(coef, lam_a)
+    ka, kb = _line_fit(lam_a, rho_a)
+    res = rho_a - (ka * lam_a + kb)
     keep = np.abs(res) <= max(1.0, 2.5 * _med(np.abs(res)) + 0.3)
     if keep.sum() >= 3 and not keep.all():
-        coef = _line_fit(lam_a[keep], rho_a[keep])
-        res = rho_a[keep] - np.polyval(coef, lam_a[keep])
-    side.fit_rms_px = float(np.sqrt(np.mean(res ** 2)))
+        ka, kb = _line_fit(lam_a[keep], rho_a[keep])
+        res = rho_a[keep] - (ka * lam_a[keep] + kb)
+    side.fit_rms_px = math.sqrt(float(res @ res) / res.size)
     mid = 0.5 * (e_lo + e_hi)
-    side.end_rho = float(np.polyval(coef, mid))
+    side.end_rho = ka * mid + kb
     side.visible_area_px = max(0.0, side.end_rho - r0) * (e_hi - e_lo)
-    pts = [side.point(float(np.polyval(coef, e)), e) for e in (e_lo, e_hi)]
-    low = max(pts, key=lambda p: p[1])
-    side.interface_px = (float(low[0]), float(low[1]))
+    # The band's lowest visible point: the end line at the band edge that lies lower in the image.
+    u0, v0 = float(side.p0[0]), float(side.p0[1])
+    du, dv, nu, nv = float(side.d[0]), float(side.d[1]), float(side.n[0]), float(side.n[1])
+    pts = [(u0 + (ka * e + kb) * du + e * nu, v0 + (ka * e + kb) * dv + e * nv) for e in (e_lo, e_hi)]
+    side.interface_px = max(pts, key=lambda p: p[1])
     return True
 
 
