@@ -274,7 +274,7 @@ def estimation_rows(work: Path, quick: bool = False) -> list[dict]:
                          "ratio": abs(b["fused"]) / 0.5, "higher_is_better": False})
     rows += gap_rows(work, 20 if quick else 40, runs["flat-loose-ssc3"])
     rows += cross_slope_rows(work, 32 if quick else 60)
-    t = traffic_case(work, 40 if quick else 80)
+    t = traffic_case(work, 60 if quick else 80)  # the fit needs SSC-2 and SSC-3 (from 45 s on soil-tour)
     rows.append({"name": f"traffic.soil-tour.eta_rmse (held-out seed, {t['cycles']} cycles, fitted model)",
                  "value": t["eta_rmse"], "unit": "1", "baseline": "Eq. 11 with Table 6 (50 kg, R 15 cm); target 0.05",
                  "baseline_value": t["table6_eta_rmse"], "ratio": t["eta_rmse"] / t["table6_eta_rmse"],
