@@ -1,9 +1,9 @@
 """Wheel-leg sinkage from the leg's stripes ([WL] §2.3, Eq. 5): VBDS (both sides) and VBSS (one side).
 
 The paper's pipeline, kept stage for stage: Gaussian blur -> Canny (Table 1: 300 / 450) -> morphological
-merging (close, 3x3 ellipse, 6 iterations) -> closed external contours -> the two largest leg-side
-contours (VBDS) or the largest (VBSS), one when the second is under a minimum area -> leg-soil
-interface rows -> Eq. 5:
+merging (close, 3x3 ellipse, 6 iterations; here on the 2x2-pooled edges with 3, the same reach) -> closed
+external contours -> the two largest leg-side contours (VBDS) or the largest (VBSS), one when the second
+is under a minimum area -> leg-soil interface rows (measured at full resolution) -> Eq. 5:
 
     sinkage_mm = (y0_px(theta_L) - (row_L + row_R) / 2) / cos(pitch) * mm_per_px
 
