@@ -206,7 +206,8 @@ def _falling_crossings(r: np.ndarray, start: int, frac: float, guard: int, ref_e
     never does). The level is first taken over r[start:ref_end] (default: the first half), then just
     above the fall. The searches run on all rows at once; only that local level is a per-row median."""
     rows, n = r.shape
-    out = np.full(rows, np.nan)
+    out = np.empty(rows)
+    out.fill(np.nan)
     if n - start < 3:
         return out
     top = ref_end if ref_end is not None else start + (n - start) // 2
@@ -219,13 +220,13 @@ def _falling_crossings(r: np.ndarray, start: int, frac: float, guard: int, ref_e
     below = (r < (frac * ref_all).astype(np.float32)[:, None]) & (cols >= st[:, None])
     ok = (ref_all > 0) & entered.any(axis=1) & below.any(axis=1)
     k = below.argmax(axis=1)
-    idx = np.flatnonzero(ok)
+    idx = ok.nonzero()[0]
     if idx.size == 0:
         return out
     lo = np.maximum(st[idx], k[idx] - 6 * guard)
     hi = np.maximum(lo + 1, k[idx] - guard)
     width = hi - lo
-    if np.all(width == width[0]):  # the usual case: one window width, one gather and one partition
+    if (width == width[0]).all():  # the usual case: one window width, one gather and one partition
         w = int(width[0])
         win = r[idx[:, None], lo[:, None] + np.arange(w)]
         thr = frac * np.partition(win, w // 2, axis=1)[:, w // 2].astype(np.float64)
@@ -237,8 +238,8 @@ def _falling_crossings(r: np.ndarray, start: int, frac: float, guard: int, ref_e
     j = fall.argmax(axis=1)
     a = r[idx, j - 1].astype(np.float64)
     b = r[idx, j].astype(np.float64)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        f = np.where(a != b, (a - thr) / (a - b), 0.0)
+    step_down = a != b
+    f = np.where(step_down, (a - thr) / np.where(step_down, a - b, 1.0), 0.0)
     out[idx[has]] = ((j - 1) + f)[has]
     return out
 
