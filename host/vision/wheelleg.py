@@ -788,11 +788,12 @@ class WheelLegCalibration:
         margin = 0.5 * (self.side_separation_px or 2 * band) + 1.5 * band
         r_in = max(0.0, (self.hub_cut_px or 0.0) - band)
         r_out = self.end_radius_px + band
-        a = np.linspace(pitch_rad - self.max_from_down_rad, pitch_rad + self.max_from_down_rad, 9)
-        us = np.concatenate([self.hub_px[0] - r_in * np.sin(a), self.hub_px[0] - r_out * np.sin(a)])
-        vs = np.concatenate([self.hub_px[1] + r_in * np.cos(a), self.hub_px[1] + r_out * np.cos(a)])
-        x0, x1 = int(max(0, us.min() - margin)), int(min(w, us.max() + margin + 1))
-        y0, y1 = int(max(0, vs.min() - margin)), int(min(h, vs.max() + margin + 1))
+        half = self.max_from_down_rad
+        a = [pitch_rad - half + 2 * half * i / 8 for i in range(9)]
+        us = [self.hub_px[0] - r * math.sin(t) for r in (r_in, r_out) for t in a]
+        vs = [self.hub_px[1] + r * math.cos(t) for r in (r_in, r_out) for t in a]
+        x0, x1 = int(max(0, min(us) - margin)), int(min(w, max(us) + margin + 1))
+        y0, y1 = int(max(0, min(vs) - margin)), int(min(h, max(vs) + margin + 1))
         return (x0, y0, x1, y1) if x1 - x0 > 16 and y1 - y0 > 16 else None
 
     @property
@@ -1131,7 +1132,7 @@ def measure(img: np.ndarray | None, cal: WheelLegCalibration | None, leg_angle_d
                           < cal.settings.min_second_area_frac * located[0].visible_area_px):
         located = located[:1]
     rows = [sd.interface_px[1] for sd in located if sd.interface_px is not None]
-    row = float(np.mean(rows))
+    row = sum(rows) / len(rows)
     img_angle = leg.angle_rad
     if leg_angle_deg is not None:
         img_angle = math.radians(leg_angle_deg - cal.angle_offset_deg)
