@@ -167,10 +167,12 @@ def _line_points(u0: np.ndarray, v0: np.ndarray, du: float, dv: float,
 
 
 @functools.lru_cache(maxsize=64)
-def _demod_kernels(period_px: float, step_px: float, m: int) -> tuple[np.ndarray, np.ndarray]:
-    """cos / sin of the stripe frequency over one period of samples, centred, / m (a box mean)."""
+def _demod_kernels(period_px: float, step_px: float, m: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """cos / sin of the stripe frequency over one period of samples, centred, / m (a box mean), and the
+    box mean itself (filter2D: several times faster than cv2.blur on these short float rows)."""
     k = (np.arange(m) - m // 2) * step_px * (2 * math.pi / period_px)
-    return (np.cos(k) / m).astype(np.float32)[None, :], (np.sin(k) / m).astype(np.float32)[None, :]
+    return ((np.cos(k) / m).astype(np.float32)[None, :], (np.sin(k) / m).astype(np.float32)[None, :],
+            np.full((1, m), 1.0 / m, np.float32))
 
 
 def _modulation(prof: np.ndarray, period_px: float, step_px: float, m: int) -> np.ndarray:
@@ -178,10 +180,10 @@ def _modulation(prof: np.ndarray, period_px: float, step_px: float, m: int) -> n
 
     |sum_k p[i+k] e^(-jw(i+k))| = |sum_k p[i+k] e^(-jwk)|: the demodulation is a correlation with one
     fixed complex kernel (rows are independent: the kernels are one row high)."""
-    kc, ks = _demod_kernels(period_px, step_px, m)
+    kc, ks, kb = _demod_kernels(period_px, step_px, m)
     re = cv2.filter2D(prof, -1, kc, borderType=cv2.BORDER_REPLICATE)
     im = cv2.filter2D(prof, -1, ks, borderType=cv2.BORDER_REPLICATE)
-    mean = cv2.blur(prof, (m, 1), borderType=cv2.BORDER_REPLICATE)
+    mean = cv2.filter2D(prof, -1, kb, borderType=cv2.BORDER_REPLICATE)
     return cv2.divide(cv2.magnitude(re, im), np.maximum(mean, np.float32(8.0)), scale=2.0)
 
 
@@ -567,8 +569,8 @@ def _row_medians(a: np.ndarray) -> np.ndarray:
     h = n // 2
     if n % 2:
         return np.partition(a, h, axis=1)[:, h]
-    p = np.partition(a, (h - 1, h), axis=1)
-    return 0.5 * (p[:, h - 1] + p[:, h])
+    p = np.partition(a, h, axis=1)  # the lower middle value is the largest of the h below it
+    return 0.5 * (p[:, :h].max(axis=1) + p[:, h])
 
 
 def spoke_search(gray: np.ndarray, hub_px: tuple[float, float], separation_px: float, band_px: float,
