@@ -62,8 +62,9 @@ def _vision_delivery(result: dict, stats_p: Path) -> None:
     for wheel, st in fusion.items():
         if not isinstance(st, dict) or "vision_applied" not in st:
             continue
-        out[str(st.get("node", wheel))] = {k: st.get(k) for k in ("vision_applied", "vision_too_old", "history_s",
-                                                                  "vision_latency_s")}
+        out[str(st.get("node", wheel))] = {k: st.get(k) for k in ("vision_applied", "vision_too_old",
+                                                                  "vision_rejected_gate", "vision_gate_jumps",
+                                                                  "history_s", "vision_latency_s")}
     if out:
         result.setdefault("fusion", {})["vision"] = out
 

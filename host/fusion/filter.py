@@ -53,7 +53,7 @@ SLS_PHASES = (Phase.SLS_CONTACT, Phase.MIDSTANCE, Phase.SLS_PROPULSIVE)
 N_STATE = 4  # ζ, b, s, c
 
 
-@dataclass
+@dataclass(eq=False)  # identity: nodes are found in the history by `in` / index
 class _Node:
     t_us: int
     meas: list[tuple[str, float, np.ndarray, float]]  # (kind, z, H row, R)
@@ -67,6 +67,8 @@ class _Node:
     theta_w_rad: float | None = None
     dy_mm: float | None = None  # Δy of this frame (geometry.py)
     cross_changing: bool = False  # after this node: the cross slope is changing (filter._cross_slope_change)
+    gate_nu: float = 0.0  # the vision innovation ν at this node when the gate decided (filter._gate_vision)
+    reopen: bool = False  # open ζ and b by gate_nu² before this node's vision (the first of a run taken as a jump)
 
 
 @dataclass
@@ -83,6 +85,7 @@ class FusedStep:
     ir_reject: str | None
     vision_age_s: float | None  # since the capture of the newest vision measurement applied (None: never)
     vision_stale: bool  # vision was seen but none for VISION_STALE_S: coasting on IR
+    vision_rejected_gate: int = 0  # vision results the innovation gate has left out so far (this wheel)
 
     def record(self) -> dict:
         return {"msg": "FUSED", "node": self.node, "mcu_time_us": self.mcu_time_us,
@@ -92,7 +95,7 @@ class FusedStep:
                 "terrain_roll_deg": round(self.terrain_roll_deg, 3),
                 "ir_used": self.ir_used, "ir_reject": self.ir_reject,
                 "vision_age_s": None if self.vision_age_s is None else round(self.vision_age_s, 3),
-                "vision_stale": self.vision_stale}
+                "vision_stale": self.vision_stale, "vision_rejected_gate": self.vision_rejected_gate}
 
 
 @dataclass
@@ -144,13 +147,16 @@ class SinkageFusion:
         self._last_vision_us: int | None = None
         self._pending_vision: list[tuple[int, float, str | None]] = []
         self.counts: dict[str, int] = {"states": 0, "ir_updates": 0, "vision_applied": 0, "vision_rejected": 0,
-                                       "vision_too_old": 0, "vision_pending": 0, "vision_off_midstance": 0,
+                                       "vision_rejected_gate": 0, "vision_gate_jumps": 0, "vision_too_old": 0,
+                                       "vision_pending": 0, "vision_off_midstance": 0,
                                        "discontinuities": 0, "cross_slope_changes": 0, "cycles": 0,
                                        "cycles_unresolved": 0, "stale_episodes": 0}
         self._stale = False
         self._cross_changing = False  # the cross slope is changing (a roll observation beyond the gate)
         self._rerunning = False
         self._initialised = False
+        self._gate_nis = self.noise.vision_gate_nis
+        self._gate_run: list[_Node] = []  # the vision nodes the gate rejected in a row (capture order), newest last
 
     # ------------------------------------------------------------------ model
     def _transition(self, dt_s: float, dls: bool = False) -> tuple[np.ndarray, np.ndarray]:
@@ -184,16 +190,25 @@ class SinkageFusion:
                              math.tan(n.initial_slope_sd_rad) ** 2, math.tan(n.initial_slope_sd_rad) ** 2])
         self._initialised = True
 
-    def _apply(self, node: _Node, prev_t_us: int | None) -> None:
-        """Predict from prev_t_us to the node, apply its measurements, store the posterior."""
+    def _apply(self, node: _Node, prev_t_us: int | None, first_meas: int = 0) -> None:
+        """Predict from prev_t_us to the node, apply its measurements (from first_meas on), store the posterior."""
         if prev_t_us is not None:
             dt = (node.t_us - prev_t_us) / 1e6
             F, Q = self._transition(max(dt, 0.0), node.dls)
             self.kf.predict(F=F, Q=Q)
             node.F, node.Q = F, Q
-        for kind, z, H, R in node.meas:
+        for k, (kind, z, H, R) in enumerate(node.meas):
+            if k < first_meas:
+                continue
             if kind == "attitude_roll":
                 self._cross_slope_change(z, R, node.dy_mm)
+            elif kind == "vision_new":  # first application, at its capture time: the gate decides, once
+                kind = self._gate_vision(node, z, H, R)
+                node.meas[k] = (kind, z, H, R)
+            if kind == "vision_gated":
+                continue
+            if kind == "vision" and node.reopen:
+                self.kf.P = self.kf.P + node.gate_nu ** 2 * np.diag([1.0, 1.0, 0.0, 0.0])
             self.kf.update(np.array([z]), R=np.array([[R]]), H=H.reshape(1, N_STATE))
         node.x = self.kf.x.copy()
         node.P = self.kf.P.copy()
@@ -216,6 +231,45 @@ class SinkageFusion:
         elif nu * nu < s2:
             self._cross_changing = False
 
+    def _gate_vision(self, node: _Node, z: float, H: np.ndarray, r: float) -> str:
+        """The vision innovation gate at the capture time: ν²/S against the chi-square bound (noise.py,
+        vision_gate_p). Returns the measurement's kind from now on, "vision" or "vision_gated"; decided once, so a
+        re-run of the history (a later insertion, a retraction) keeps it."""
+        nu = z - float(H @ self.kf.x)
+        s2 = float(H @ self.kf.P @ H) + r
+        node.gate_nu = nu
+        if nu * nu <= self._gate_nis * s2:
+            self._gate_run.clear()
+            return "vision"
+        if self._gate_run and (self._gate_run[-1].gate_nu > 0) != (nu > 0):
+            self._gate_run.clear()  # a run is of one sign: a jump moves every later result the same way
+        self._gate_run.append(node)
+        self.counts["vision_rejected_gate"] += 1
+        log.info("fusion node %s: vision %.1f mm at %.3f s gated (innovation %+.1f mm, ν²/S %.0f > %.1f)", self.node,
+                 z, node.t_us / 1e6, nu, nu * nu / s2, self._gate_nis)
+        return "vision_gated"
+
+    def _accept_gate_run(self) -> int | None:
+        """vision_gate_run rejections in a row (one sign): a real change the prior did not expect (a soil step the IR
+        did not show, a re-initialisation the estimate missed). They are applied after all, from the first of them
+        still in the history, with ζ and b opened by its ν² (vision sets the sinkage, the IR's disagreement goes to
+        b). Returns the history index to re-run from, or None."""
+        if len(self._gate_run) < self.noise.vision_gate_run:
+            return None
+        kept = [nd for nd in self._gate_run if nd in self.history[1:]]  # (node 0 is never re-run)
+        self._gate_run.clear()
+        if not kept:
+            return None
+        self.counts["vision_gate_jumps"] += 1
+        log.info("fusion node %s: %d vision results gated in a row from %.3f s: taken as a jump, ζ and b re-opened",
+                 self.node, len(kept), kept[0].t_us / 1e6)
+        for nd in kept:
+            nd.meas = [(("vision" if m[0] == "vision_gated" else m[0]),) + m[1:] for m in nd.meas]
+            self.counts["vision_rejected_gate"] -= 1
+            self.counts["vision_applied"] += 1
+        kept[0].reopen = True
+        return self.history.index(kept[0])
+
     def _rerun_from(self, i: int) -> None:
         """Re-apply nodes i.. from the posterior of node i-1 (after an insertion or a retraction)."""
         i = max(i, 1)
@@ -232,6 +286,7 @@ class SinkageFusion:
         self.counts["discontinuities"] += 1
         log.info("fusion node %s: %s: history cleared, estimate kept", self.node, why)
         self.history.clear()
+        self._gate_run.clear()
         self._pitch_window.clear()
         self._pending_vision.clear()
         self._next_attitude_us = None
@@ -355,21 +410,33 @@ class SinkageFusion:
         times = [nd.t_us for nd in self.history]
         i = bisect.bisect_left(times, t_us)
         near = self._nearest_with_theta(i, t_us)
+        # "vision_new": the gate decides at its first application (filter._gate_vision)
         if self.vision_gap is None or not self.vision_gap.applies_to(method):
-            meas = ("vision", sink, np.array([1.0, 0.0, 0.0, 0.0]), self.noise.vision_sd_mm ** 2)
+            meas = ("vision_new", sink, np.array([1.0, 0.0, 0.0, 0.0]), self.noise.vision_sd_mm ** 2)
         else:  # the visible interface: ζ_V = ζ·(1 + g(θW)) (host/fusion/vision_gap.py)
             gain = self.vision_gap.gain(near.theta_w_rad)
-            meas = ("vision", sink, np.array([gain, 0.0, 0.0, 0.0]), self.noise.vision_sd_mm ** 2)
+            meas = ("vision_new", sink, np.array([gain, 0.0, 0.0, 0.0]), self.noise.vision_sd_mm ** 2)
         if self.noise.vision_max_theta_w_rad and near.theta_w_rad is not None and \
                 abs(near.theta_w_rad) > self.noise.vision_max_theta_w_rad:
             self.counts["vision_off_midstance"] += 1
             return "leg too far from vertical"
         if i < len(self.history) and self.history[i].t_us == t_us:
-            self.history[i].meas.append(meas)
-            self.history[i].vision = True
+            node = self.history[i]
+            node.meas.append(meas)
+            node.vision = True
         else:
-            self.history.insert(i, _Node(t_us, [meas], vision=True))
+            node = _Node(t_us, [meas], vision=True)
+            self.history.insert(i, node)
+        if i == 0:  # the oldest node: its prior is gone, its posterior is kept: the vision on top (sequential update)
+            self.kf.x, self.kf.P, self._cross_changing = node.x.copy(), node.P.copy(), node.cross_changing
+            self._apply(node, None, first_meas=len(node.meas) - 1)
         self._rerun_from(i)
+        if node.meas[-1][0] == "vision_gated":
+            first = self._accept_gate_run()
+            if first is None:
+                return "innovation gate"
+            self._rerun_from(first)
+            return None
         self.counts["vision_applied"] += 1
         return None
 
@@ -408,7 +475,8 @@ class SinkageFusion:
         self._stale = stale
         ir_error = float(x[1] + dx * x[2] + dy * x[3] + level_mm)
         return FusedStep(self.node, node.t_us, float(x[0]), float(P[0, 0]), ir_error, float(x[1]),
-                         math.degrees(math.atan(x[2])), math.degrees(math.atan(x[3])), ir_used, reason, age, stale)
+                         math.degrees(math.atan(x[2])), math.degrees(math.atan(x[3])), ir_used, reason, age, stale,
+                         self.counts["vision_rejected_gate"])
 
     # ------------------------------------------------------------------ per stance cycle
     def on_stance(self, rec: dict) -> FusedCycle | None:
@@ -439,7 +507,7 @@ class SinkageFusion:
         z = (1 - u) * xsm[a, 0] + u * xsm[b, 0]
         var = (1 - u) * psm[a, 0, 0] + u * psm[b, 0, 0]
         lo, hi = mid_us - 0.6e6, mid_us + 0.6e6
-        nvis = sum(1 for nd in h if nd.vision and lo <= nd.t_us <= hi)
+        nvis = sum(1 for nd in h if nd.vision and lo <= nd.t_us <= hi and any(m[0] == "vision" for m in nd.meas))
         self.counts["cycles"] += 1
         ir_mid = rec.get("midstance_sinkage_mm")
         return FusedCycle(self.node, int(rec.get("cycle", 0)), mid_us, float(z), float(var),

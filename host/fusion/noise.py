@@ -8,6 +8,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from scipy.stats import chi2
+
 
 @dataclass(frozen=True)
 class FusionNoise:
@@ -21,6 +23,16 @@ class FusionNoise:
     # sawtooth the filter partly takes for a slope; gating at 12° measured better on flat-loose-ssc3 (1.8 vs
     # 2.0 mm) and worse on slope-ssc3 (2.2 vs 2.1 mm), so it is off.
     vision_max_theta_w_rad: float = 0.0
+    # Vision innovation gate (filter.py, SinkageFusion._gate_vision): a result whose normalized innovation squared
+    # ν²/S at its capture time (S = H·P⁻·Hᵀ + σ_V², the prior there) exceeds the chi-square (1 dof) bound of tail
+    # probability `vision_gate_p` gets no weight. p = 1e-4 → ν²/S > 15.1 (3.9σ): with the model right, one good
+    # result in 10⁴ is lost (one per ~33 min of 5 Hz vision per wheel, costing 0.2 s of vision), while a 45 mm
+    # error at S ≈ 2·σ_V² (the filter settled) is ~300. Wide P (the start: σ_ζ 50 mm; DLS) widens S, so the gate
+    # cannot lock vision out while the filter does not know the sinkage. `vision_gate_run` rejected results in a
+    # row, with innovations of one sign, are a real change (a soil step the IR did not show): they are applied
+    # after all, from the first of them, with ζ and b re-opened (host/fusion/README.md, "Vision innovation gate").
+    vision_gate_p: float = 1e-4
+    vision_gate_run: int = 3
     # Sinkage dynamics, random walk per phase. In single-leg stance the foot is planted: its depth creeps as
     # it takes the whole load, ~1–2 mm over the ~1 s of SLS → 2 mm²/s. In double-leg stance the hub rests on
     # the foot that holds it highest; the nearest-vertical leg is then lifted out of its hole by the height
@@ -80,3 +92,12 @@ class FusionNoise:
                 continue
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"FusionNoise.{k} must be a positive number, got {v!r}")
+        if not self.vision_gate_p < 1:
+            raise ValueError(f"FusionNoise.vision_gate_p must be a probability in (0, 1), got {self.vision_gate_p!r}")
+        if not (isinstance(self.vision_gate_run, int) and self.vision_gate_run >= 2):
+            raise ValueError(f"FusionNoise.vision_gate_run must be an integer >= 2, got {self.vision_gate_run!r}")
+
+    @property
+    def vision_gate_nis(self) -> float:
+        """The gate's bound on ν²/S: the chi-square (1 dof) quantile of tail probability vision_gate_p (1e-4: 15.14)."""
+        return float(chi2.isf(self.vision_gate_p, 1))
