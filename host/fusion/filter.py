@@ -69,6 +69,8 @@ class _Node:
     cross_changing: bool = False  # after this node: the cross slope is changing (filter._cross_slope_change)
     gate_nu: float = 0.0  # the vision innovation ν at this node when the gate decided (filter._gate_vision)
     reopen: bool = False  # open ζ and b by gate_nu² before this node's vision (the first of a run taken as a jump)
+    ir_nu: float = 0.0  # the IR innovation at this node when the IR gate decided
+    ir_reopen: bool = False  # open ζ by ir_nu² before this node's IR (the first of an IR run taken as a jump)
 
 
 @dataclass
@@ -147,7 +149,8 @@ class SinkageFusion:
         self._last_vision_us: int | None = None
         self._pending_vision: list[tuple[int, float, str | None]] = []
         self.counts: dict[str, int] = {"states": 0, "ir_updates": 0, "vision_applied": 0, "vision_rejected": 0,
-                                       "vision_rejected_gate": 0, "vision_gate_jumps": 0, "vision_too_old": 0,
+                                       "vision_rejected_gate": 0, "vision_gate_jumps": 0, "ir_gate_jumps": 0,
+                                       "vision_no_prior": 0, "vision_too_old": 0,
                                        "vision_pending": 0, "vision_off_midstance": 0,
                                        "discontinuities": 0, "cross_slope_changes": 0, "cycles": 0,
                                        "cycles_unresolved": 0, "stale_episodes": 0}
@@ -157,6 +160,8 @@ class SinkageFusion:
         self._initialised = False
         self._gate_nis = self.noise.vision_gate_nis
         self._gate_run: list[_Node] = []  # the vision nodes the gate rejected in a row (capture order), newest last
+        self._ir_gate_nis = self.noise.ir_gate_nis
+        self._ir_run: list[_Node] = []  # the telemetry nodes whose IR the gate rejected in a row
 
     # ------------------------------------------------------------------ model
     def _transition(self, dt_s: float, dls: bool = False) -> tuple[np.ndarray, np.ndarray]:
@@ -190,25 +195,28 @@ class SinkageFusion:
                              math.tan(n.initial_slope_sd_rad) ** 2, math.tan(n.initial_slope_sd_rad) ** 2])
         self._initialised = True
 
-    def _apply(self, node: _Node, prev_t_us: int | None, first_meas: int = 0) -> None:
-        """Predict from prev_t_us to the node, apply its measurements (from first_meas on), store the posterior."""
+    def _apply(self, node: _Node, prev_t_us: int | None) -> None:
+        """Predict from prev_t_us to the node, apply its measurements, store the posterior."""
         if prev_t_us is not None:
             dt = (node.t_us - prev_t_us) / 1e6
             F, Q = self._transition(max(dt, 0.0), node.dls)
             self.kf.predict(F=F, Q=Q)
             node.F, node.Q = F, Q
         for k, (kind, z, H, R) in enumerate(node.meas):
-            if k < first_meas:
-                continue
             if kind == "attitude_roll":
                 self._cross_slope_change(z, R, node.dy_mm)
             elif kind == "vision_new":  # first application, at its capture time: the gate decides, once
                 kind = self._gate_vision(node, z, H, R)
                 node.meas[k] = (kind, z, H, R)
-            if kind == "vision_gated":
+            elif kind == "ir_new":
+                kind = self._gate_ir(node, z, H, R)
+                node.meas[k] = (kind, z, H, R)
+            if kind in ("vision_gated", "ir_gated"):
                 continue
             if kind == "vision" and node.reopen:
-                self.kf.P = self.kf.P + node.gate_nu ** 2 * np.diag([1.0, 1.0, 0.0, 0.0])
+                self._reopen((0, 1), node.gate_nu)
+            elif kind == "ir" and node.ir_reopen:
+                self._reopen((0,), node.ir_nu)
             self.kf.update(np.array([z]), R=np.array([[R]]), H=H.reshape(1, N_STATE))
         node.x = self.kf.x.copy()
         node.P = self.kf.P.copy()
@@ -231,6 +239,18 @@ class SinkageFusion:
         elif nu * nu < s2:
             self._cross_changing = False
 
+    def _reopen(self, states: tuple[int, ...], nu: float) -> None:
+        """A jump (a gate run taken as real): these states' variances grow by ν² and their correlations with the
+        rest are dropped, so the jump's measurement moves them and is not split by correlations the old level built
+        (ζ + b is what the IR pinned: kept, the vision's update would move b against ζ)."""
+        P = self.kf.P.copy()
+        for k in states:
+            keep = P[k, k]
+            P[k, :] = 0.0
+            P[:, k] = 0.0
+            P[k, k] = keep + nu * nu
+        self.kf.P = P
+
     def _gate_vision(self, node: _Node, z: float, H: np.ndarray, r: float) -> str:
         """The vision innovation gate at the capture time: ν²/S against the chi-square bound (noise.py,
         vision_gate_p). Returns the measurement's kind from now on, "vision" or "vision_gated"; decided once, so a
@@ -240,6 +260,8 @@ class SinkageFusion:
         node.gate_nu = nu
         if nu * nu <= self._gate_nis * s2:
             self._gate_run.clear()
+            if self._ir_run and node.t_us >= self._ir_run[0].t_us:
+                self._ir_run.clear()  # vision confirms the prior the IR run departs from: the IR is the one off
             return "vision"
         if self._gate_run and (self._gate_run[-1].gate_nu > 0) != (nu > 0):
             self._gate_run.clear()  # a run is of one sign: a jump moves every later result the same way
@@ -248,6 +270,43 @@ class SinkageFusion:
         log.info("fusion node %s: vision %.1f mm at %.3f s gated (innovation %+.1f mm, ν²/S %.0f > %.1f)", self.node,
                  z, node.t_us / 1e6, nu, nu * nu / s2, self._gate_nis)
         return "vision_gated"
+
+    def _gate_ir(self, node: _Node, z: float, H: np.ndarray, r: float) -> str:
+        """The IR innovation gate (noise.py, ir_gate_p): an unflagged fold-back (the MCU cannot tell a clearance
+        under ~35 mm from a farther one: the curve folds back) or another reading the prior rules out gets no
+        weight. Decided once, at the frame's own application."""
+        nu = z - float(H @ self.kf.x)
+        s2 = float(H @ self.kf.P @ H) + r
+        node.ir_nu = nu
+        if nu * nu <= self._ir_gate_nis * s2:
+            self._ir_run.clear()
+            return "ir"
+        if self._ir_run and (self._ir_run[-1].ir_nu > 0) != (nu > 0):
+            self._ir_run.clear()
+        self._ir_run.append(node)
+        return "ir_gated"
+
+    def _accept_ir_run(self) -> bool:
+        """ir_gate_run IR rejections in a row (one sign, no vision confirming the prior meanwhile): a real change
+        (a sinkage step at a hand-over that the prior's rate did not allow): applied from the first of them, ζ opened
+        by its ν². Returns whether it did."""
+        run = [nd for nd in self._ir_run if any(m[0] == "ir_gated" for m in nd.meas)]
+        if len(run) < self.noise.ir_gate_run:
+            return False
+        self._ir_run.clear()
+        run = [nd for nd in run if nd in self.history[1:]]
+        if not run:
+            return False
+        self.counts["ir_gate_jumps"] += 1
+        log.info("fusion node %s: %d IR readings gated in a row from %.3f s: taken as a jump, ζ re-opened",
+                 self.node, len(run), run[0].t_us / 1e6)
+        for nd in run:
+            nd.meas = [(("ir" if m[0] == "ir_gated" else m[0]),) + m[1:] for m in nd.meas]
+            self.counts["ir_updates"] += 1
+            self.gate.rejected["innovation"] -= 1
+        run[0].ir_reopen = True
+        self._rerun_from(self.history.index(run[0]))
+        return True
 
     def _accept_gate_run(self) -> int | None:
         """vision_gate_run rejections in a row (one sign): a real change the prior did not expect (a soil step the IR
@@ -287,6 +346,7 @@ class SinkageFusion:
         log.info("fusion node %s: %s: history cleared, estimate kept", self.node, why)
         self.history.clear()
         self._gate_run.clear()
+        self._ir_run.clear()
         self._pitch_window.clear()
         self._pending_vision.clear()
         self._next_attitude_us = None
@@ -315,8 +375,8 @@ class SinkageFusion:
         # the IMU's level error δ is in the firmware's Eq. 3 as well (its attitude places the IR spot): ζ_IR errs
         # by Δx·δψ + Δy·δφ (∂(spot − tip height)/∂ψ = Δx, /∂φ = Δy), known once δ is calibrated
         level_mm = dx * self.level.pitch_rad + dy * self.level.roll_rad
-        if verdict.usable:
-            meas.append(("ir", float(sink) - level_mm, np.array([1.0, 1.0, dx, dy]), self.noise.ir_sd_mm ** 2))
+        if verdict.usable:  # "ir_new": the innovation gate decides at its application (filter._gate_ir)
+            meas.append(("ir_new", float(sink) - level_mm, np.array([1.0, 1.0, dx, dy]), self.noise.ir_sd_mm ** 2))
         # attitude slope pseudo-measurements (body pitch and roll, less the level offset)
         if math.isfinite(pitch) and math.isfinite(roll):
             self._pitch_window.append((t_us, pitch, roll))
@@ -346,7 +406,13 @@ class SinkageFusion:
         else:
             self._apply(node, prev)
         self.history.append(node)
-        if verdict.usable:
+        ir_used, ir_reason = verdict.usable, verdict.reason
+        if any(m[0] == "ir_gated" for m in node.meas):
+            self.gate.rejected["innovation"] = self.gate.rejected.get("innovation", 0) + 1
+            ir_used, ir_reason = False, "innovation"
+            if self._accept_ir_run():  # (counts the run's IR updates, this one's too)
+                ir_used, ir_reason = True, None
+        elif verdict.usable:
             self.counts["ir_updates"] += 1
         if verdict.reason == "stuck" and verdict.stuck_since:
             self._retract_ir(verdict.stuck_since)
@@ -355,7 +421,7 @@ class SinkageFusion:
                              "near_foldback")
         self._apply_pending(t_us)
         self._trim(t_us)
-        return self._output(node, verdict.usable, verdict.reason, dx, dy, level_mm)
+        return self._output(node, ir_used, ir_reason, dx, dy, level_mm)
 
     def _retract_ir(self, n_back: int, which=None, reason: str = "stuck") -> None:
         """Remove the IR updates of (some of) the last n_back frames before this one and re-run."""
@@ -365,12 +431,15 @@ class SinkageFusion:
             nd = self.history[k]
             if which is not None and not which(nd):
                 continue
-            kept = [m for m in nd.meas if m[0] != "ir"]
+            kept = [m for m in nd.meas if m[0] not in ("ir", "ir_gated")]
             if len(kept) != len(nd.meas):
+                if any(m[0] == "ir_gated" for m in nd.meas):  # had no weight already: now for this reason
+                    self.gate.rejected["innovation"] -= 1
+                else:
+                    self.counts["ir_updates"] -= 1
+                    changed = k if changed is None else changed
                 nd.meas = kept
-                self.counts["ir_updates"] -= 1
                 self.gate.rejected[reason] = self.gate.rejected.get(reason, 0) + 1
-                changed = k if changed is None else changed
         if changed is not None and changed > 0:
             self._rerun_from(changed)
 
@@ -420,6 +489,12 @@ class SinkageFusion:
                 abs(near.theta_w_rad) > self.noise.vision_max_theta_w_rad:
             self.counts["vision_off_midstance"] += 1
             return "leg too far from vertical"
+        if i == 0:
+            # at the oldest node (the first frame of a run, or of the history after a reset): its prior is not kept,
+            # so it is not applied at its capture time (before the gate it was counted as applied, and skipped); and
+            # at the very start no prior could gate it, while the start's first frame is the least reliable one
+            self.counts["vision_no_prior"] += 1
+            return "no prior at its capture time"
         if i < len(self.history) and self.history[i].t_us == t_us:
             node = self.history[i]
             node.meas.append(meas)
@@ -427,9 +502,6 @@ class SinkageFusion:
         else:
             node = _Node(t_us, [meas], vision=True)
             self.history.insert(i, node)
-        if i == 0:  # the oldest node: its prior is gone, its posterior is kept: the vision on top (sequential update)
-            self.kf.x, self.kf.P, self._cross_changing = node.x.copy(), node.P.copy(), node.cross_changing
-            self._apply(node, None, first_meas=len(node.meas) - 1)
         self._rerun_from(i)
         if node.meas[-1][0] == "vision_gated":
             first = self._accept_gate_run()

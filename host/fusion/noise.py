@@ -33,6 +33,16 @@ class FusionNoise:
     # after all, from the first of them, with ζ and b re-opened (host/fusion/README.md, "Vision innovation gate").
     vision_gate_p: float = 1e-4
     vision_gate_run: int = 3
+    # IR innovation gate (filter.py, _gate_ir): the GP2Y0A41SK0F's curve folds back under ~35 mm, so a clearance
+    # that small reads as a farther one, inside the range and unflagged (the MCU's below-range flag needs a reading
+    # under 40 mm); the fused estimate took it whole (+30 mm with `ir_out_of_range`). The same chi-square bound at
+    # p = 1e-4 is one good frame in 10⁴ lost at 50 Hz (one per ~3.3 min per wheel, 20 ms of IR each).
+    # `ir_gate_run` rejections in a row (one sign) with no vision result confirming the prior meanwhile are a real
+    # change: 25 frames = 0.5 s, over twice a double-leg stance (0.2 s, where a hand-over steps the sinkage), so a
+    # glitch shorter than that gets no weight at all and a true step the prior's rate did not allow is followed
+    # after 0.5 s on an IR-only wheel (with a camera the vision gate's own run rule takes it first).
+    ir_gate_p: float = 1e-4
+    ir_gate_run: int = 25
     # Sinkage dynamics, random walk per phase. In single-leg stance the foot is planted: its depth creeps as
     # it takes the whole load, ~1–2 mm over the ~1 s of SLS → 2 mm²/s. In double-leg stance the hub rests on
     # the foot that holds it highest; the nearest-vertical leg is then lifted out of its hole by the height
@@ -92,12 +102,19 @@ class FusionNoise:
                 continue
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"FusionNoise.{k} must be a positive number, got {v!r}")
-        if not self.vision_gate_p < 1:
-            raise ValueError(f"FusionNoise.vision_gate_p must be a probability in (0, 1), got {self.vision_gate_p!r}")
-        if not (isinstance(self.vision_gate_run, int) and self.vision_gate_run >= 2):
-            raise ValueError(f"FusionNoise.vision_gate_run must be an integer >= 2, got {self.vision_gate_run!r}")
+        for k in ("vision_gate_p", "ir_gate_p"):
+            if not getattr(self, k) < 1:
+                raise ValueError(f"FusionNoise.{k} must be a probability in (0, 1), got {getattr(self, k)!r}")
+        for k in ("vision_gate_run", "ir_gate_run"):
+            if not (isinstance(getattr(self, k), int) and getattr(self, k) >= 2):
+                raise ValueError(f"FusionNoise.{k} must be an integer >= 2, got {getattr(self, k)!r}")
 
     @property
     def vision_gate_nis(self) -> float:
         """The gate's bound on ν²/S: the chi-square (1 dof) quantile of tail probability vision_gate_p (1e-4: 15.14)."""
         return float(chi2.isf(self.vision_gate_p, 1))
+
+    @property
+    def ir_gate_nis(self) -> float:
+        """The IR gate's bound on ν²/S (chi-square, 1 dof, tail ir_gate_p)."""
+        return float(chi2.isf(self.ir_gate_p, 1))

@@ -207,7 +207,8 @@ def test_unusable_ir_gets_no_weight():
     # stuck: the same ADC count frame after frame; all of the run is rejected, its first frames too
     outs = [f.on_state(dict(base, step=101 + k, mcu_time_us=(101 + k) * 20_000, ir_adc=2222, ir_sinkage_mm=45.0))
             for k in range(20)]
-    assert [o.ir_reject for o in outs[:3]] == [None, None, None]
+    # (a 15 mm jump in single-leg stance: the innovation gate holds the first ones before the run is long enough)
+    assert [o.ir_reject for o in outs[:3]] == ["innovation"] * 3
     assert all(o.ir_reject == "stuck" for o in outs[3:])
     assert abs(outs[-1].sinkage_mm - 30.0) < 1.5, outs[-1].sinkage_mm  # the earlier stuck frames were retracted
     assert f.stats()["ir_rejected"]["stuck"] == 20  # all of the run, the 3 retracted frames included

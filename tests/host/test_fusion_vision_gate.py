@@ -16,6 +16,7 @@ import pytest
 
 from host.fusion.noise import FusionNoise
 from host.fusion.replay import replay
+from protocol.generated.messages import Fault
 
 STEP = """
 name = "gate-step"
@@ -145,3 +146,58 @@ def test_gate_parameters_are_validated():
     for bad in ({"vision_gate_p": 1.0}, {"vision_gate_p": 0.0}, {"vision_gate_run": 1}, {"vision_gate_run": 2.5}):
         with pytest.raises(ValueError, match="vision_gate"):
             FusionNoise(**bad)
+
+
+@pytest.fixture(scope="module")
+def foldback_run(tmp_path_factory) -> tuple[list[dict], dict[int, dict]]:
+    """flat-dense-ssc3 with the IR's target at 20 mm for 1 s from 6 s: on the GP2Y0A41's fold-back branch, read as
+    a farther target, inside the range: the MCU does not flag it."""
+    from hil_sim.faults import parse_fault_arg
+    from hil_sim.runner import SimOptions
+    from hil_sim.tools.run import run_scenario
+    from tests.conftest import POSIX_FW, require_file
+
+    require_file(POSIX_FW, "run `make posix`")
+    out = tmp_path_factory.mktemp("fold") / "run"
+    run_scenario("flat-dense-ssc3", out, 12.0, SimOptions(seed=3, mcus=1, timed_faults=(
+        parse_fault_arg("ir_out_of_range@6+1:distance_mm=20"),)), mcap=False)
+    msgs = [json.loads(x) for x in (out / "messages.jsonl").read_text().splitlines() if x]
+    with open(out / "truth.csv") as f:
+        truth = {int(r["mcu_time_us"]): r for r in csv.DictReader(f) if int(r["node_id"]) == 1}
+    return [m for m in msgs if m.get("msg") in ("STATE", "STANCE_EVENT")], truth
+
+
+def test_an_unflagged_ir_foldback_is_gated_while_vision_confirms_the_prior(foldback_run):
+    msgs, truth = foldback_run
+    fault = [m for m in msgs if m["msg"] == "STATE" and 6.05e6 <= m["mcu_time_us"] < 6.95e6]
+    ir_err = [m["ir_sinkage_mm"] - float(truth[m["mcu_time_us"]]["sinkage_mm"]) for m in fault]
+    assert not any(m["fault_flags"] & Fault.IR_BELOW_RANGE for m in fault)  # unflagged ...
+    assert min(ir_err) > 5 and float(np.median(ir_err)) > 20  # ... and 10-30 mm off
+    vision = _vision(truth)
+    steps, _, filters = replay(msgs, vision)
+    st = filters[1].stats()
+    err = {s["mcu_time_us"]: s["sinkage_mm"] - float(truth[s["mcu_time_us"]]["sinkage_mm"]) for s in steps}
+    window = [e for t, e in err.items() if 6e6 <= t < 8e6]
+    assert st["ir_rejected"]["innovation"] >= 40 and st["ir_gate_jumps"] == 0
+    assert float(np.sqrt(np.mean(np.square(window)))) < 3.5 and max(map(abs, window)) < 12.0  # (the ramps in and out)
+    in_fault = {m["mcu_time_us"] for m in fault}
+    assert np.mean([s["ir_reject"] == "innovation" for s in steps if s["mcu_time_us"] in in_fault]) > 0.8
+    open_steps = replay(msgs, vision, noise=FusionNoise(vision_gate_p=1e-300, ir_gate_p=1e-300))[0]
+    open_window = [s["sinkage_mm"] - float(truth[s["mcu_time_us"]]["sinkage_mm"]) for s in open_steps
+                   if 6e6 <= s["mcu_time_us"] < 8e6]
+    assert float(np.sqrt(np.mean(np.square(open_window)))) > 10.0  # without the gates: the fold-back taken whole
+
+
+def test_without_a_camera_an_ir_run_is_taken_after_ir_gate_run_frames(foldback_run):
+    """Nothing confirms the prior: after `ir_gate_run` frames (0.5 s) the IR is followed, counted as a jump."""
+    msgs, truth = foldback_run
+    steps, _, filters = replay(msgs)
+    st = filters[1].stats()
+    assert st["ir_gate_jumps"] >= 1
+    gated = [s for s in steps if s["ir_reject"] == "innovation" and s["mcu_time_us"] >= 6e6]
+    k = FusionNoise().ir_gate_run
+    assert k - 1 <= len(gated) <= 3 * k  # the first run held, the jump taken (and the return)
+    first = min(s["mcu_time_us"] for s in gated)
+    held = [s["sinkage_mm"] - float(truth[s["mcu_time_us"]]["sinkage_mm"]) for s in steps
+            if first <= s["mcu_time_us"] < first + (k - 1) * 20_000]
+    assert max(map(abs, held)) < 3.0
