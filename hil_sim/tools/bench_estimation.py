@@ -92,7 +92,10 @@ def fusion_errors(run: Path, seed: int = 3, vision_gap: VisionGapModel | None = 
     (a slope or a cross slope, sim_summary.json)."""
     msgs = [m for m in _jsonl(run / "messages.jsonl") if m.get("msg") in ("STATE", "STANCE_EVENT")]
     vision, vsrc = _vision_records(run, seed)
-    steps = replay(msgs, vision, delay_s=VISION_DELAY_S, vision_gap=vision_gap)[0]
+    steps, _, filters = replay(msgs, vision, delay_s=VISION_DELAY_S, vision_gap=vision_gap)
+    st = filters[1].stats() if 1 in filters else {}
+    gated = {"vision": st.get("vision_rejected_gate", 0), "vision_jumps": st.get("vision_gate_jumps", 0),
+             "ir": st.get("ir_rejected", {}).get("innovation", 0), "ir_jumps": st.get("ir_gate_jumps", 0)}
     with open(run / "truth.csv") as f:
         truth = {int(r["mcu_time_us"]): r for r in csv.DictReader(f) if int(r["node_id"]) == 1}
     fused = {s["mcu_time_us"]: s["sinkage_mm"] for s in steps if s["node"] == 1}
@@ -122,7 +125,7 @@ def fusion_errors(run: Path, seed: int = 3, vision_gap: VisionGapModel | None = 
         sel = [i for i, (s, _) in enumerate(sec) if s == name]
         bias[name] = {"fused": float(np.mean([e_f[i] for i in sel])), "ir": float(np.mean([e_ir[i] for i in sel]))}
     return {"ir": _rms(e_ir), "vision": _rms(e_v), "fused": _rms(e_f), "fused_bias": float(np.mean(e_f)),
-            "vision_source": vsrc, "tilted_bias_mm": bias}
+            "vision_source": vsrc, "tilted_bias_mm": bias, "gated": gated}
 
 
 def cross_slope_rows(work: Path, duration_s: float, seed: int = 3) -> list[dict]:
@@ -258,7 +261,10 @@ def estimation_rows(work: Path, quick: bool = False) -> list[dict]:
         better = min(x for x in (f["ir"], f["vision"]) if x is not None)
         rows.append({"name": f"fusion.{scen}.sinkage_rmse_mm (node 1, vision {f['vision_source']})",
                      "value": f["fused"], "unit": "mm",
-                     "baseline": f"better of IR-only {f['ir']:.2f} / vision-only {f['vision']:.2f} (target ratio 0.7)",
+                     "baseline": f"better of IR-only {f['ir']:.2f} / vision-only {f['vision']:.2f} (target ratio 0.7); "
+                                 f"innovation gate: {f['gated']['vision']} vision results, {f['gated']['ir']} IR "
+                                 f"frames left out, {f['gated']['vision_jumps'] + f['gated']['ir_jumps']} runs taken "
+                                 "as jumps",
                      "baseline_value": better, "ratio": f["fused"] / better, "higher_is_better": False})
         live = f["vision_live"]
         if live and live.get("vision_applied") is not None:
