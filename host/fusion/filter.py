@@ -241,8 +241,8 @@ class SinkageFusion:
 
     def _reopen(self, states: tuple[int, ...], nu: float) -> None:
         """A jump (a gate run taken as real): these states' variances grow by ν² and their correlations with the
-        rest are dropped, so the jump's measurement moves them and is not split by correlations the old level built
-        (ζ + b is what the IR pinned: kept, the vision's update would move b against ζ)."""
+        rest are dropped. Without that the old level's correlations would split the jump: the IR pins ζ + b + Δx·s +
+        Δy·c, so vision's update of ζ would move b, s and c the other way and keep the old IR prediction."""
         P = self.kf.P.copy()
         for k in states:
             keep = P[k, k]
