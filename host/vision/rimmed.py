@@ -36,6 +36,7 @@ import argparse
 import math
 import sys
 from dataclasses import asdict, dataclass
+from functools import lru_cache
 from typing import Any
 
 import cv2
@@ -139,20 +140,11 @@ def superpixels(luv: np.ndarray, spacing_px: float) -> np.ndarray:
         gy = cv2.Sobel(ch, cv2.CV_32F, 0, 1, ksize=3)
         np.maximum(grad, cv2.magnitude(gx, gy), out=grad)
     markers = np.zeros((h, w), np.int32)
-    s = spacing_px
-    ny, nx = max(1, int(round(h / s))), max(1, int(round(w / s)))
-    lab = 1
-    for iy in range(ny):
-        y0, y1 = int(iy * h / ny), int((iy + 1) * h / ny)
-        for ix in range(nx):
-            x0, x1 = int(ix * w / nx), int((ix + 1) * w / nx)
-            # seed at the lowest gradient of the cell's central half (SLIC's perturbation)
-            cy0, cy1 = y0 + (y1 - y0) // 4, y1 - (y1 - y0) // 4
-            cx0, cx1 = x0 + (x1 - x0) // 4, x1 - (x1 - x0) // 4
-            cell = grad[cy0:cy1 + 1, cx0:cx1 + 1]
-            k = int(np.argmin(cell))
-            markers[cy0 + k // cell.shape[1], cx0 + k % cell.shape[1]] = lab
-            lab += 1
+    # seed at the lowest gradient of each cell's central half (SLIC's perturbation), all cells at once
+    cells, valid = _seed_cells(h, w, spacing_px)
+    g = np.where(valid, grad.ravel()[cells], np.inf)
+    seeds = cells[np.arange(cells.shape[0]), np.argmin(g, axis=1)]
+    markers.ravel()[seeds] = np.arange(1, seeds.size + 1, dtype=np.int32)
     relief = cv2.normalize(grad, None, 0, 255, cv2.NORM_MINMAX).astype(np.uint8)
     cv2.watershed(cv2.merge([relief, relief, relief]), markers)
     # watershed lines (-1) join the neighbour above / left (labels must cover every pixel)
@@ -166,15 +158,59 @@ def superpixels(luv: np.ndarray, spacing_px: float) -> np.ndarray:
     return markers - 1
 
 
+@lru_cache(maxsize=8)
+def _seed_cells(h: int, w: int, spacing_px: float) -> tuple[np.ndarray, np.ndarray]:
+    """Flat pixel indices of each seed cell's central half (row-major, padded) and which are real:
+    a regular grid of ny x nx cells, one row per cell (the same for every frame of a size)."""
+    ny, nx = max(1, int(round(h / spacing_px))), max(1, int(round(w / spacing_px)))
+    rows = []
+    for iy in range(ny):
+        y0, y1 = int(iy * h / ny), int((iy + 1) * h / ny)
+        for ix in range(nx):
+            x0, x1 = int(ix * w / nx), int((ix + 1) * w / nx)
+            cy0, cy1 = y0 + (y1 - y0) // 4, y1 - (y1 - y0) // 4
+            cx0, cx1 = x0 + (x1 - x0) // 4, x1 - (x1 - x0) // 4
+            ys, xs = np.arange(cy0, min(cy1 + 1, h)), np.arange(cx0, min(cx1 + 1, w))
+            rows.append((ys[:, None] * w + xs[None, :]).ravel())
+    width = max(r.size for r in rows)
+    cells = np.zeros((len(rows), width), np.int64)
+    valid = np.zeros((len(rows), width), bool)
+    for k, r in enumerate(rows):
+        cells[k, :r.size] = r
+        valid[k, :r.size] = True
+    cells.setflags(write=False)
+    valid.setflags(write=False)
+    return cells, valid
+
+
+def boundary_pairs(labels: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Keys lo * n + hi (lo < hi) of the label pairs that touch (4-neighbourhood), sorted, and how
+    many boundary pixel pairs each shares."""
+    sel = []
+    for a, b in ((labels[:, :-1], labels[:, 1:]), (labels[:-1, :], labels[1:, :])):
+        d = a != b
+        sel += [a[d], b[d]]
+    a = np.concatenate(sel[0::2]).astype(np.int64)
+    b = np.concatenate(sel[1::2]).astype(np.int64)
+    return np.unique(np.minimum(a, b) * n + np.maximum(a, b), return_counts=True)
+
+
 def adjacency(labels: np.ndarray, n: int, min_shared: int) -> tuple[np.ndarray, np.ndarray]:
     """Pairs (i < j) of labels sharing at least min_shared boundary pixel pairs (4-neighbourhood)."""
-    a = np.concatenate([labels[:, :-1].ravel(), labels[:-1, :].ravel()])
-    b = np.concatenate([labels[:, 1:].ravel(), labels[1:, :].ravel()])
-    diff = a != b
-    lo, hi = np.minimum(a[diff], b[diff]), np.maximum(a[diff], b[diff])
-    keys, counts = np.unique(lo.astype(np.int64) * n + hi, return_counts=True)
-    keep = counts >= min_shared
-    return (keys[keep] // n).astype(np.int64), (keys[keep] % n).astype(np.int64)
+    keys, counts = boundary_pairs(labels, n)
+    keep = keys[counts >= min_shared]
+    return keep // n, keep % n
+
+
+def merged_adjacency(keys: np.ndarray, counts: np.ndarray, n: int, group: np.ndarray, n_groups: int,
+                     min_shared: int) -> tuple[np.ndarray, np.ndarray]:
+    """`adjacency` of the image relabelled by group (label -> group id) from the labels' boundary_pairs:
+    the boundary pixel pairs between two groups are those between their labels."""
+    gi, gj = group[keys // n], group[keys % n]
+    d = gi != gj
+    gk, inv = np.unique(np.minimum(gi[d], gj[d]) * n_groups + np.maximum(gi[d], gj[d]), return_inverse=True)
+    keep = gk[np.bincount(inv, weights=counts[d], minlength=gk.size) >= min_shared]
+    return keep // n_groups, keep % n_groups
 
 
 def _fiedler(w: np.ndarray, deg: np.ndarray) -> np.ndarray | None:
@@ -268,10 +304,14 @@ def soil_mask_ncut(luv: np.ndarray, refs: tuple[np.ndarray, np.ndarray], s: Rimm
     n = int(labels.max()) + 1
     flat = labels.ravel()
     sizes = np.bincount(flat, minlength=n).astype(np.float64)
-    f = luv.reshape(-1, 3).astype(np.float64) / 100.0
+    lf = luv.reshape(-1, 3).astype(np.float64)
+    sums = np.column_stack([np.bincount(flat, weights=lf[:, c], minlength=n) for c in range(3)])
+    f = lf / 100.0
     feat = np.column_stack([np.bincount(flat, weights=f[:, c], minlength=n) for c in range(3)]) / np.maximum(
         sizes, 1)[:, None]
-    ii, jj = adjacency(labels, n, s.min_shared_px)
+    keys, counts = boundary_pairs(labels, n)
+    pair = keys[counts >= s.min_shared_px]
+    ii, jj = pair // n, pair % n
     seg = normalized_cuts(feat, sizes, ii, jj, s.sigma_f, s.segments)
     seg_img = seg[labels]
     # Group the segments: the ones touching the image bottom are soil ([RW]); the soil region then
@@ -279,14 +319,12 @@ def soil_mask_ncut(luv: np.ndarray, refs: tuple[np.ndarray, np.ndarray], s: Rimm
     # the soil segment it touches (a local test: a light gradient or a soft shadow across the soil
     # changes the colour step by step, the tyre edge in one step).
     nseg = int(seg.max()) + 1
-    fl = seg_img.ravel()
-    cnt = np.bincount(fl, minlength=nseg).astype(np.float64)
-    lf = luv.reshape(-1, 3).astype(np.float64)
-    means = np.column_stack([np.bincount(fl, weights=lf[:, c], minlength=nseg) for c in range(3)]) / np.maximum(
+    cnt = np.bincount(seg, weights=sizes, minlength=nseg)
+    means = np.column_stack([np.bincount(seg, weights=sums[:, c], minlength=nseg) for c in range(3)]) / np.maximum(
         cnt, 1)[:, None]
     soil_ref, tyre_ref = refs
     tau = 0.5 * float(np.linalg.norm(soil_ref - tyre_ref))
-    si, sj = adjacency(seg_img, nseg, s.min_shared_px)
+    si, sj = merged_adjacency(keys, counts, n, seg, nseg, s.min_shared_px)
     nbrs: list[list[int]] = [[] for _ in range(nseg)]
     for a_, b_ in zip(si.tolist(), sj.tolist(), strict=True):
         nbrs[a_].append(b_)
@@ -558,17 +596,18 @@ def _robust_line(mm: np.ndarray, inlier_mm: float) -> tuple[float, float, np.nda
     shadowed bit of soil left out, soil grown into the tyre): the line with the most points within
     inlier_mm over deterministic pairs of points (RANSAC-like), then least squares on those points."""
     n = mm.shape[0]
-    best_keep, best_n = np.ones(n, bool), -1
     idx = np.linspace(0, n - 1, min(n, 24)).astype(int)
-    for i in idx:
-        for j in idx:
-            if mm[j, 0] - mm[i, 0] < 20.0:
-                continue
-            a = (mm[j, 1] - mm[i, 1]) / (mm[j, 0] - mm[i, 0])
-            b = mm[i, 1] - a * mm[i, 0]
-            keep = np.abs(mm[:, 1] - (a * mm[:, 0] + b)) <= 2.0 * inlier_mm
-            if keep.sum() > best_n:
-                best_n, best_keep = int(keep.sum()), keep
+    # all candidate pairs at once, in the order (i, j) of a double loop; the first with the most inliers
+    i, j = np.repeat(idx, idx.size), np.tile(idx, idx.size)
+    dx = mm[j, 0] - mm[i, 0]
+    ok = dx >= 20.0
+    best_keep = np.ones(n, bool)
+    if ok.any():
+        i, j, dx = i[ok], j[ok], dx[ok]
+        a = (mm[j, 1] - mm[i, 1]) / dx
+        b = mm[i, 1] - a * mm[i, 0]
+        inl = np.abs(mm[None, :, 1] - (a[:, None] * mm[None, :, 0] + b[:, None])) <= 2.0 * inlier_mm
+        best_keep = inl[int(np.argmax(inl.sum(axis=1)))]
     a, b = np.polyfit(mm[best_keep, 0], mm[best_keep, 1], 1)
     keep = np.abs(mm[:, 1] - (a * mm[:, 0] + b)) <= 2.0 * inlier_mm  # the inliers of the refined line
     if keep.sum() >= 3:
