@@ -544,9 +544,11 @@ def measure(img: np.ndarray | None, cal: RimmedCalibration | None, method: str |
     hdist = abs(b) / math.hypot(a, 1.0)
     sink = cal.wheel_radius_mm - hdist if b < 0 else cal.wheel_radius_mm + hdist
     # interface angles at the two ends of the boundary (entry on the side of travel): the end of
-    # the boundary is extrapolated along its last 25 mm to the tyre's outline (the margin left out)
-    left = _end_on_rim(mm[mm[:, 0] <= mm[0, 0] + 25.0], cal.wheel_radius_mm, mm[0], -1.0)
-    right = _end_on_rim(mm[mm[:, 0] >= mm[-1, 0] - 25.0], cal.wheel_radius_mm, mm[-1], +1.0)
+    # the boundary is extrapolated along its last 25 mm to the tyre's outline (the margin left out),
+    # or along the fitted line when that end stretch does not reach the outline (the segmentation
+    # stopped short of the tyre there)
+    left = _end_on_rim(mm[mm[:, 0] <= mm[0, 0] + 25.0], cal.wheel_radius_mm, mm[0], -1.0, (a, b))
+    right = _end_on_rim(mm[mm[:, 0] >= mm[-1, 0] - 25.0], cal.wheel_radius_mm, mm[-1], +1.0, (a, b))
 
     def tia(p: np.ndarray) -> float:
         return math.degrees(math.acos(max(-1.0, min(1.0, -p[1] / math.hypot(p[0], p[1])))))
@@ -615,20 +617,29 @@ def _robust_line(mm: np.ndarray, inlier_mm: float) -> tuple[float, float, np.nda
     return float(a), float(b), keep
 
 
-def _end_on_rim(pts: np.ndarray, radius: float, fallback: np.ndarray, side: float) -> np.ndarray:
-    """Where the line through an end stretch of the boundary meets the circle of the wheel radius."""
-    if pts.shape[0] < 4 or np.ptp(pts[:, 0]) < 3.0:
-        return fallback
-    a, b = np.polyfit(pts[:, 0], pts[:, 1], 1)
-    # (x, a x + b) on x^2 + y^2 = R^2
+def _circle_x(a: float, b: float, radius: float, side: float) -> float | None:
+    """x where the line y = a x + b meets x^2 + y^2 = radius^2 on the given side (-1 left, +1 right)."""
     qa, qb, qc = 1 + a * a, 2 * a * b, b * b - radius * radius
     disc = qb * qb - 4 * qa * qc
     if disc < 0:
-        return fallback
-    x = (-qb + side * math.sqrt(disc)) / (2 * qa)
-    if abs(x - fallback[0]) > 20.0:
-        return fallback
-    return np.array([x, a * x + b])
+        return None
+    return (-qb + side * math.sqrt(disc)) / (2 * qa)
+
+
+def _end_on_rim(pts: np.ndarray, radius: float, fallback: np.ndarray, side: float,
+                line: tuple[float, float]) -> np.ndarray:
+    """Where the boundary meets the circle of the wheel radius: the line through its end stretch
+    (pts) extended, when that lands within 20 mm of the end point; else the fitted line `line` (a, b)
+    extended (an end stretch far from the outline: the segmentation stopped short there); the end
+    point itself when neither meets the circle."""
+    if pts.shape[0] >= 4 and np.ptp(pts[:, 0]) >= 3.0:
+        a, b = np.polyfit(pts[:, 0], pts[:, 1], 1)
+        x = _circle_x(a, b, radius, side)
+        if x is not None and abs(x - fallback[0]) <= 20.0:
+            return np.array([x, a * x + b])
+    a, b = line
+    x = _circle_x(a, b, radius, side)
+    return fallback if x is None else np.array([x, a * x + b])
 
 
 # ----------------------------------------------------------------------------------- calibration
