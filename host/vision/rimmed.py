@@ -11,9 +11,9 @@ Per frame ([RW] §III):
 3. Region adjacency graph: w(i, j) = exp(-|F_i - F_j|^2 / sigma_F) for superpixels sharing more than
    one boundary pixel, F = mean L*u*v* scaled to unit range (L / 100, u / 100, v / 100).
 4. Normalized cut ([RW] Eq. 1-3; Shi & Malik): the second-smallest generalized eigenvector of
-   (D - W) y = lambda D y (sparse, ARPACK shift-invert around 0 via `scipy.sparse.linalg.eigsh`, or
-   dense `eigh` for small graphs), split at the threshold of least Ncut; the largest segment is split
-   again until N = 40 segments.
+   (D - W) y = lambda D y (shift-invert Lanczos on one sparse LU of D - W, or dense `eigh` for small
+   graphs), split at the threshold of least Ncut; the largest segment is split again until N = 40
+   segments.
 5. Segments touching the image bottom = soil. In each column crossing the wheel, the first non-soil
    pixel up from the soil is the wheel-soil boundary; the inner rim (masked, [RW]) and the wheel's
    outline are left out, so sinkage past the rim uses only the tyre part of the boundary. Superpixel
@@ -213,32 +213,68 @@ def merged_adjacency(keys: np.ndarray, counts: np.ndarray, n: int, group: np.nda
     return keep // n_groups, keep % n_groups
 
 
-def _fiedler(w: np.ndarray, deg: np.ndarray) -> np.ndarray | None:
+def _fiedler(w: np.ndarray, deg: np.ndarray, edges: tuple[np.ndarray, np.ndarray, np.ndarray]) -> np.ndarray | None:
     """Second-smallest generalized eigenvector of (D - W) y = lambda D y.
 
-    Equivalently the second-largest eigenvector of M = D^-1/2 W D^-1/2, whose largest is known
-    (D^1/2 1): Lanczos (`eigsh`, 'LA') on M with that one deflated; dense `eigh` for small graphs or
-    if Lanczos does not converge. The graphs have a few hundred nodes: dense matrices are cheaper
-    here than sparse ones (whose per-call overhead dominated)."""
+    Small graphs (<= 60 nodes): dense `eigh` of M = D^-1/2 W D^-1/2 (second-largest eigenvector).
+    Larger ones: shift-invert Lanczos. The spectrum of M crowds near 1 (a smooth graph), so Lanczos on
+    M needs ~60-100 matrix products and restarts; on B = D^1/2 (L + eps D)^-1 D^1/2 (L = D - W, sparse:
+    a RAG has ~5 edges a node, so one sparse LU) the wanted eigenvalue 1 / (lambda_2 + eps) stands
+    far from the rest and a few steps converge. The known eigenvector D^1/2 1 (lambda = 0) is
+    projected out of every Lanczos vector; full reorthogonalisation. edges: (i, j, w_ij), i != j,
+    each pair once, the same weights as w."""
     from scipy.linalg import eigh
-    from scipy.sparse.linalg import ArpackNoConvergence, eigsh
 
     n = deg.size
-    dinv = 1.0 / np.sqrt(np.maximum(deg, 1e-12))
-    v1 = np.sqrt(deg) / math.sqrt(float(deg.sum()))
-    m = dinv[:, None] * w * dinv[None, :]
     if n <= 60:
-        vals, vecs = eigh(m, subset_by_index=[n - 2, n - 1])
-        z = vecs[:, 0]
-    else:
-        try:
-            vals, vecs = eigsh(m - np.outer(v1, v1), k=1, which="LA", tol=1e-9, maxiter=20 * n,
-                               v0=np.linspace(-1, 1, n))
-            z = vecs[:, 0]
-        except ArpackNoConvergence:
-            vals, vecs = eigh(m, subset_by_index=[n - 2, n - 1])
-            z = vecs[:, 0]
-    return z * dinv
+        dinv = 1.0 / np.sqrt(np.maximum(deg, 1e-12))
+        vals, vecs = eigh(dinv[:, None] * w * dinv[None, :], subset_by_index=[n - 2, n - 1])
+        return vecs[:, 0] * dinv
+    return _fiedler_lanczos(deg, edges)
+
+
+FIEDLER_SHIFT = 1e-6  # eps above, relative to the degrees (lambda_2 of these graphs: ~1e-3 - 1e-2)
+FIEDLER_TOL = 1e-10  # Ritz residual relative to the Ritz value
+FIEDLER_MAX_STEPS = 120
+
+
+def _fiedler_lanczos(deg: np.ndarray, edges: tuple[np.ndarray, np.ndarray, np.ndarray]) -> np.ndarray | None:
+    import scipy.sparse as sp
+    from scipy.sparse.linalg import splu
+
+    n = deg.size
+    i, j, wv = edges
+    diag = np.arange(n)
+    lmat = sp.csc_matrix((np.concatenate([-wv, -wv, deg * (1.0 + FIEDLER_SHIFT)]),
+                          (np.concatenate([i, j, diag]), np.concatenate([j, i, diag]))), shape=(n, n))
+    try:
+        lu = splu(lmat, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+    except RuntimeError:  # singular (cannot happen for deg > 0 and eps > 0, but never crash on it)
+        return None
+    sq = np.sqrt(deg)
+    v1 = sq / math.sqrt(float(deg.sum()))
+    m = min(n - 1, FIEDLER_MAX_STEPS)
+    q = np.zeros((m + 1, n))
+    x = np.linspace(-1.0, 1.0, n)
+    x -= (v1 @ x) * v1
+    q[0] = x / np.linalg.norm(x)
+    t = np.zeros((m, m))  # the Lanczos tridiagonal
+    for k in range(m):
+        z = sq * lu.solve(sq * q[k])
+        z -= (v1 @ z) * v1
+        t[k, k] = q[k] @ z
+        for _ in range(2):  # full reorthogonalisation, twice is enough
+            z -= q[:k + 1].T @ (q[:k + 1] @ z)
+        beta = float(np.linalg.norm(z))
+        if k >= 3 or beta < 1e-14 * abs(t[k, k]):
+            vals, vecs = np.linalg.eigh(t[:k + 1, :k + 1])
+            theta, s = vals[-1], vecs[:, -1]
+            if beta * abs(s[-1]) <= FIEDLER_TOL * abs(theta) or beta < 1e-14 * abs(theta) or k == m - 1:
+                return (s @ q[:k + 1]) / sq
+        if k < m - 1:
+            t[k, k + 1] = t[k + 1, k] = beta
+            q[k + 1] = z / beta
+    return None
 
 
 def normalized_cuts(feat: np.ndarray, sizes: np.ndarray, ii: np.ndarray, jj: np.ndarray, sigma_f: float,
@@ -251,6 +287,7 @@ def normalized_cuts(feat: np.ndarray, sizes: np.ndarray, ii: np.ndarray, jj: np.
     np.add.at(w_all, (ii, jj), wv)
     w_all += w_all.T
     seg = np.zeros(n, np.int64)
+    pos = np.zeros(n, np.int64)  # node -> its index in the segment being split
     n_seg = 1
     stuck: set[int] = set()
     while n_seg < n_segments:
@@ -269,7 +306,9 @@ def normalized_cuts(feat: np.ndarray, sizes: np.ndarray, ii: np.ndarray, jj: np.
         if np.any(deg <= 0):  # an isolated node: cut it off
             cut = deg <= 0
         else:
-            y = _fiedler(sub, deg)
+            inside = (seg[ii] == target) & (seg[jj] == target)
+            pos[idx] = np.arange(idx.size)
+            y = _fiedler(sub, deg, (pos[ii[inside]], pos[jj[inside]], wv[inside]))
             if y is None:
                 stuck.add(target)
                 continue

@@ -90,6 +90,30 @@ def test_boundary_rows_refined_to_the_colour_step():
     assert np.max(np.abs(out[:, 1] - edge)) < 0.15, out[:, 1] - edge
 
 
+def test_fiedler_vector_is_the_generalized_eigenvector():
+    """The shift-invert Lanczos Fiedler vector (graphs of > 60 nodes) against scipy's dense generalized
+    eigensolver on a grid graph with random weights (a RAG's sparsity), and the small-graph path."""
+    from scipy.linalg import eigh
+
+    rng = np.random.default_rng(3)
+    for side in (6, 17):  # 36 nodes: dense path; 289 nodes: Lanczos
+        n = side * side
+        idx = np.arange(n).reshape(side, side)
+        i = np.concatenate([idx[:, :-1].ravel(), idx[:-1, :].ravel()])
+        j = np.concatenate([idx[:, 1:].ravel(), idx[1:, :].ravel()])
+        wv = rng.uniform(0.05, 1.0, i.size)
+        w = np.zeros((n, n))
+        w[i, j] = wv
+        w += w.T
+        deg = w.sum(axis=1)
+        y = RM._fiedler(w, deg, (i, j, wv))
+        assert y is not None
+        _, vecs = eigh(np.diag(deg) - w, np.diag(deg), subset_by_index=[1, 1])
+        ref = vecs[:, 0]
+        cos = abs(y @ (deg * ref)) / math.sqrt((y @ (deg * y)) * (ref @ (deg * ref)))
+        assert cos > 1 - 1e-9, (n, cos)
+
+
 def test_zero_sinkage_is_a_measurement():
     cam = RimmedWheelCamera("zero-sinkage", 0)
     cal = cal_for(cam, "otsu")
