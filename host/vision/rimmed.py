@@ -283,9 +283,9 @@ def normalized_cuts(feat: np.ndarray, sizes: np.ndarray, ii: np.ndarray, jj: np.
     n = feat.shape[0]
     d2 = np.sum((feat[ii] - feat[jj]) ** 2, axis=1)
     wv = np.exp(-d2 / sigma_f)
-    w_all = np.zeros((n, n))
-    np.add.at(w_all, (ii, jj), wv)
-    w_all += w_all.T
+    w_all = np.zeros((n, n))  # the pairs (ii, jj) are distinct, i < j
+    w_all[ii, jj] = wv
+    w_all[jj, ii] = wv
     seg = np.zeros(n, np.int64)
     pos = np.zeros(n, np.int64)  # node -> its index in the segment being split
     n_seg = 1
@@ -301,7 +301,7 @@ def normalized_cuts(feat: np.ndarray, sizes: np.ndarray, ii: np.ndarray, jj: np.
         if idx.size < 2:
             stuck.add(target)
             continue
-        sub = w_all[np.ix_(idx, idx)]
+        sub = w_all[idx][:, idx]
         deg = sub.sum(axis=1)
         if np.any(deg <= 0):  # an isolated node: cut it off
             cut = deg <= 0
@@ -321,10 +321,25 @@ def normalized_cuts(feat: np.ndarray, sizes: np.ndarray, ii: np.ndarray, jj: np.
     return seg
 
 
-def _best_split(w: np.ndarray, deg: np.ndarray, y: np.ndarray, n_thresholds: int = 12) -> np.ndarray | None:
+SPLIT_QUANTILES = np.linspace(0.08, 0.92, 12)  # the thresholds tried on the Fiedler vector
+
+
+def _quantiles(y: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """np.quantile(y, q) (linear, 0 < q < 1), the same arithmetic without its per-call overhead."""
+    ys = np.sort(y)
+    vi = (ys.size - 1) * q
+    lo = np.floor(vi).astype(np.int64)
+    hi = np.minimum(lo + 1, ys.size - 1)
+    g = vi - lo
+    a, b = ys[lo], ys[hi]
+    d = b - a
+    return np.where(g >= 0.5, b - d * (1 - g), a + d * g)
+
+
+def _best_split(w: np.ndarray, deg: np.ndarray, y: np.ndarray) -> np.ndarray | None:
     """The threshold on y with the smallest Ncut (Shi & Malik); all thresholds in one matrix product."""
     total = float(deg.sum())
-    a = y[:, None] > np.quantile(y, np.linspace(0.08, 0.92, n_thresholds))[None, :]
+    a = y[:, None] > _quantiles(y, SPLIT_QUANTILES)[None, :]
     av = a.astype(np.float64)
     assoc_a = deg @ av
     cut = np.einsum("ij,ij->j", av, w @ (1.0 - av))
