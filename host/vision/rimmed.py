@@ -221,35 +221,51 @@ def _fiedler(w: np.ndarray, deg: np.ndarray, edges: tuple[np.ndarray, np.ndarray
     M needs ~60-100 matrix products and restarts; on B = D^1/2 (L + eps D)^-1 D^1/2 (L = D - W, sparse:
     a RAG has ~5 edges a node, so one sparse LU) the wanted eigenvalue 1 / (lambda_2 + eps) stands
     far from the rest and a few steps converge. The known eigenvector D^1/2 1 (lambda = 0) is
-    projected out of every Lanczos vector; full reorthogonalisation. edges: (i, j, w_ij), i != j,
-    each pair once, the same weights as w."""
+    projected out of every Lanczos vector; full reorthogonalisation. L + eps D is factored densely
+    (Cholesky) up to `FIEDLER_DENSE_MAX` nodes, where that is cheaper than the sparse LU's set-up.
+    edges: (i, j, w_ij), i != j, each pair once, the same weights as w."""
     from scipy.linalg import eigh
 
     n = deg.size
-    if n <= 60:
+    y = _fiedler_lanczos(w, deg, edges) if n > 60 else None
+    if y is None:  # small, or Lanczos did not converge
         dinv = 1.0 / np.sqrt(np.maximum(deg, 1e-12))
         vals, vecs = eigh(dinv[:, None] * w * dinv[None, :], subset_by_index=[n - 2, n - 1])
-        return vecs[:, 0] * dinv
-    return _fiedler_lanczos(deg, edges)
+        y = vecs[:, 0] * dinv
+    return y
 
 
 FIEDLER_SHIFT = 1e-6  # eps above, relative to the degrees (lambda_2 of these graphs: ~1e-3 - 1e-2)
 FIEDLER_TOL = 1e-10  # Ritz residual relative to the Ritz value
 FIEDLER_MAX_STEPS = 120
+FIEDLER_DENSE_MAX = 160  # nodes up to which a dense Cholesky of L + eps D is cheaper than a sparse LU
 
 
-def _fiedler_lanczos(deg: np.ndarray, edges: tuple[np.ndarray, np.ndarray, np.ndarray]) -> np.ndarray | None:
-    import scipy.sparse as sp
-    from scipy.sparse.linalg import splu
-
+def _fiedler_lanczos(w: np.ndarray, deg: np.ndarray,
+                     edges: tuple[np.ndarray, np.ndarray, np.ndarray]) -> np.ndarray | None:
+    """The Fiedler vector by shift-invert Lanczos (see `_fiedler`); None if it did not converge."""
     n = deg.size
-    i, j, wv = edges
-    diag = np.arange(n)
-    lmat = sp.csc_matrix((np.concatenate([-wv, -wv, deg * (1.0 + FIEDLER_SHIFT)]),
-                          (np.concatenate([i, j, diag]), np.concatenate([j, i, diag]))), shape=(n, n))
     try:
-        lu = splu(lmat, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
-    except RuntimeError:  # singular (cannot happen for deg > 0 and eps > 0, but never crash on it)
+        if n <= FIEDLER_DENSE_MAX:
+            from scipy.linalg import cho_factor, cho_solve
+
+            lmat = -w
+            lmat[np.diag_indices(n)] = deg * (1.0 + FIEDLER_SHIFT)
+            cf = cho_factor(lmat, check_finite=False)
+
+            def solve(b: np.ndarray) -> np.ndarray:
+                return cho_solve(cf, b, check_finite=False)
+        else:
+            import scipy.sparse as sp
+            from scipy.sparse.linalg import splu
+
+            i, j, wv = edges
+            diag = np.arange(n)
+            lmat = sp.csc_matrix((np.concatenate([-wv, -wv, deg * (1.0 + FIEDLER_SHIFT)]),
+                                  (np.concatenate([i, j, diag]), np.concatenate([j, i, diag]))), shape=(n, n))
+            solve = splu(lmat, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                         options={"SymmetricMode": True}).solve
+    except (RuntimeError, np.linalg.LinAlgError):  # singular: cannot happen for deg > 0, eps > 0; never crash
         return None
     sq = np.sqrt(deg)
     v1 = sq / math.sqrt(float(deg.sum()))
@@ -260,7 +276,7 @@ def _fiedler_lanczos(deg: np.ndarray, edges: tuple[np.ndarray, np.ndarray, np.nd
     q[0] = x / np.linalg.norm(x)
     t = np.zeros((m, m))  # the Lanczos tridiagonal
     for k in range(m):
-        z = sq * lu.solve(sq * q[k])
+        z = sq * solve(sq * q[k])
         z -= (v1 @ z) * v1
         t[k, k] = q[k] @ z
         for _ in range(2):  # full reorthogonalisation, twice is enough
@@ -269,7 +285,7 @@ def _fiedler_lanczos(deg: np.ndarray, edges: tuple[np.ndarray, np.ndarray, np.nd
         if k >= 3 or beta < 1e-14 * abs(t[k, k]):
             vals, vecs = np.linalg.eigh(t[:k + 1, :k + 1])
             theta, s = vals[-1], vecs[:, -1]
-            if beta * abs(s[-1]) <= FIEDLER_TOL * abs(theta) or beta < 1e-14 * abs(theta) or k == m - 1:
+            if beta * abs(s[-1]) <= FIEDLER_TOL * abs(theta) or beta < 1e-14 * abs(theta) or k == n - 2:
                 return (s @ q[:k + 1]) / sq
         if k < m - 1:
             t[k, k + 1] = t[k + 1, k] = beta
