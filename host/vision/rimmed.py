@@ -281,8 +281,8 @@ def _fiedler_lanczos(w: np.ndarray, deg: np.ndarray,
         t[k, k] = q[k] @ z
         for _ in range(2):  # full reorthogonalisation, twice is enough
             z -= q[:k + 1].T @ (q[:k + 1] @ z)
-        beta = float(np.linalg.norm(z))
-        if k >= 3 or beta < 1e-14 * abs(t[k, k]):
+        beta = math.sqrt(float(z @ z))
+        if (k >= 3 and k % 2 == 1) or beta < 1e-14 * abs(t[k, k]) or k == n - 2:
             vals, vecs = np.linalg.eigh(t[:k + 1, :k + 1])
             theta, s = vals[-1], vecs[:, -1]
             if beta * abs(s[-1]) <= FIEDLER_TOL * abs(theta) or beta < 1e-14 * abs(theta) or k == n - 2:
@@ -374,11 +374,9 @@ def soil_mask_ncut(luv: np.ndarray, refs: tuple[np.ndarray, np.ndarray], s: Rimm
     n = int(labels.max()) + 1
     flat = labels.ravel()
     sizes = np.bincount(flat, minlength=n).astype(np.float64)
-    lf = luv.reshape(-1, 3).astype(np.float64)
-    sums = np.column_stack([np.bincount(flat, weights=lf[:, c], minlength=n) for c in range(3)])
-    f = lf / 100.0
-    feat = np.column_stack([np.bincount(flat, weights=f[:, c], minlength=n) for c in range(3)]) / np.maximum(
-        sizes, 1)[:, None]
+    lf = luv.reshape(-1, 3)
+    sums = np.column_stack([np.bincount(flat, weights=lf[:, c], minlength=n) for c in range(3)])  # float64
+    feat = sums / (100.0 * np.maximum(sizes, 1))[:, None]
     keys, counts = boundary_pairs(labels, n)
     pair = keys[counts >= s.min_shared_px]
     ii, jj = pair // n, pair % n
