@@ -171,7 +171,7 @@ def _compiled_share(prof: cProfile.Profile) -> tuple[float, float]:
 
 
 # ----------------------------------------------------------------------------------- rimmed wheels
-def rimmed_rows(n: int, work: Path) -> list[dict]:
+def rimmed_rows(n: int, work: Path, seed: int = 2) -> list[dict]:
     from hil_sim.cameras.export import export
     from hil_sim.cameras.rimmed import CONDITIONS
     from host.vision import rimmed as RM
@@ -181,7 +181,7 @@ def rimmed_rows(n: int, work: Path) -> list[dict]:
     times: list[float] = []
     for cond in CONDITIONS:
         d = work / f"rimmed_{cond}"
-        export("rimmed", cond, n, d, seed=2, rate_hz=0.4)
+        export("rimmed", cond, n, d, seed=seed, rate_hz=0.4)
         side = json.loads((d / "truth.json").read_text())
         hm = np.array(side["camera"]["homography_wheel_mm_to_px"])
         # point pairs as a user measures them on a checkerboard on the wheel: x right = -X (simulator)
@@ -287,8 +287,31 @@ def vision_rows(quick: bool = False) -> list[dict]:
     return rows
 
 
-if __name__ == "__main__":
-    import sys
+def main(argv: list[str] | None = None) -> int:
+    import argparse
 
-    for r in vision_rows("--quick" in sys.argv):
+    ap = argparse.ArgumentParser(prog="python -m hil_sim.tools.bench_vision", description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="fewer frames (as `make bench` --quick)")
+    ap.add_argument("--only", choices=("wheelleg", "rimmed", "tof"), help="one group of rows")
+    ap.add_argument("--rimmed-seed", type=int, default=2,
+                    help="data-set seed of the rimmed rows (default 2, the bench's)")
+    a = ap.parse_args(argv)
+    if a.only is None and a.rimmed_seed == 2:
+        rows = vision_rows(a.quick)
+    else:
+        with tempfile.TemporaryDirectory(prefix="wheelsink-bench-vision-") as tmp:
+            work = Path(tmp)
+            rows = []
+            if a.only in (None, "wheelleg"):
+                rows += wheelleg_rows(6 if a.quick else 20)
+            if a.only in (None, "rimmed"):
+                rows += rimmed_rows(3 if a.quick else 10, work, a.rimmed_seed)
+            if a.only in (None, "tof"):
+                rows += tof_rows(6 if a.quick else 15, work)
+    for r in rows:
         print(json.dumps(r))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
