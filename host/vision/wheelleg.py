@@ -205,8 +205,9 @@ def stripe_modulation(gray: np.ndarray, side: Side, period_px: float) -> float:
 
 def _falling_crossings(r: np.ndarray, start: int, frac: float, guard: int, ref_end: int | None = None) -> np.ndarray:
     """Per row of r, the sub-sample index where r falls below frac x its local level above (nan if it
-    never does). The level is first taken over r[start:ref_end] (default: the first half), then just
-    above the fall. The searches run on all rows at once; only that local level is a per-row median."""
+    never does, or if no stripe-free stretch inside the profile follows the fall). The level is first
+    taken over r[start:ref_end] (default: the first half), then just above the fall. The
+    searches run on all rows at once; only that local level is a per-row median."""
     rows, n = r.shape
     out = np.empty(rows)
     out.fill(np.nan)
@@ -238,6 +239,15 @@ def _falling_crossings(r: np.ndarray, start: int, frac: float, guard: int, ref_e
     fall = (r[idx] < thr.astype(np.float32)[:, None]) & (cols >= j0[:, None])
     has = fall.any(axis=1)
     j = fall.argmax(axis=1)
+    # The soil must follow the fall: the samples one to three windows past it are inside the profile
+    # (its last half window is demodulated across the replicated border: the amplitude drops there
+    # whatever the image shows, so a profile that ends on stripes would "end" them there) and carry no
+    # stripes (their median stays under the threshold; stripes that resume were a dip, not the soil).
+    has &= j + 3 * guard <= n - guard // 2
+    sel = has.nonzero()[0]
+    if sel.size:
+        after = r[idx[sel][:, None], j[sel][:, None] + guard + np.arange(2 * guard)]
+        has[sel] = np.partition(after, guard, axis=1)[:, guard] < thr[sel]
     a = r[idx, j - 1].astype(np.float64)
     b = r[idx, j].astype(np.float64)
     step_down = a != b
@@ -1082,6 +1092,38 @@ def load_calibration(path: str | Path) -> WheelLegCalibration:
 
 
 # -------------------------------------------------------------------------------- measurement
+# Two legs almost equally near straight down: which one the wheel stands on (the one the image's
+# interface belongs to) is decided by the body pitch, and the STATE pitch is off by up to ~0.7 deg in
+# the simulated runs (flat-loose-ssc3, slope-ssc3), which moves the two legs' distances to down by twice
+# that in opposite directions. Within this margin the leg may be the wrong one (the two legs' interfaces
+# differ by mm): the result keeps its value, with a quality under the fusion's threshold.
+STANCE_TIE_DEG = 1.5
+TIED_STANCE_QUALITY = 0.4
+
+
+def _stance_tie_deg(from_down_rad: float, leg_spacing_deg: float | None) -> float | None:
+    """How much nearer to straight down the leg at `from_down_rad` is than its nearest neighbour (the legs
+    are leg_spacing_deg apart), in degrees; None without a calibrated spacing."""
+    if not leg_spacing_deg:
+        return None
+    a = abs(math.degrees(_wrap(from_down_rad)))
+    return min(abs(math.degrees(_wrap(from_down_rad + math.radians(k * leg_spacing_deg)))) for k in (-1, 1)) - a
+
+
+# The two sides' interface rows: both lie on the soil surface where it crosses the leg's outer edges, so
+# they differ by the leg's width (horizontally: / cos of its angle) times the surface's slope in the
+# image. Up to SURFACE_SLOPE_DEG (terrain, body pitch, rut and bulge) and a pixel each for the fits;
+# more than that and one of the stripe ends is not the soil (a dip, a piece of another leg), and which
+# one cannot be told: the result gets a quality under the fusion's threshold.
+SURFACE_SLOPE_DEG = 25.0
+DISAGREEING_SIDES_QUALITY = 0.4
+
+
+def _max_side_row_gap_px(cal: WheelLegCalibration, from_down_rad: float) -> float:
+    width = (cal.side_separation_px or 2 * cal.band_width_px) + cal.band_width_px
+    return width / max(0.5, math.cos(from_down_rad)) * math.tan(math.radians(SURFACE_SLOPE_DEG)) + 2.0
+
+
 def measure(img: np.ndarray | None, cal: WheelLegCalibration | None, leg_angle_deg: float | None = None,
             pitch_rad: float = 0.0, method: str | None = None, debug: dict[str, np.ndarray] | None = None
             ) -> R.VisionResult:
@@ -1123,8 +1165,7 @@ def measure(img: np.ndarray | None, cal: WheelLegCalibration | None, leg_angle_d
             reach = cal.end_radius_px - r1 + 4 * cal.band_width_px
     if leg is None:
         return R.VisionResult.refuse(meth, R.NO_LEG, "no leg points down" if det.legs else None)
-    located = [sd for sd in leg.sides if locate_side(det.gray, sd, cal.stripe_period_px, cal.band_width_px, reach,
-                                                     cal.settings)]
+    located = [sd for sd in leg.sides if _locate_to_leg_end(det.gray, sd, cal, reach)]
     if not located:
         return R.VisionResult.refuse(meth, R.NO_LEG, "stripe end not found")
     # [WL] contour selection: the two largest sides (VBDS) or the largest (VBSS); one when the second
@@ -1147,12 +1188,36 @@ def measure(img: np.ndarray | None, cal: WheelLegCalibration | None, leg_angle_d
         q *= 0.8
     if cal.hub_px is None and pose_dist > 2.0:
         q *= max(0.2, 1.0 - pose_dist / 20.0)
+    tie = _stance_tie_deg(leg.angle_rad - pitch_rad, cal.leg_spacing_deg)
+    if tie is not None and tie < STANCE_TIE_DEG:
+        q = min(q, TIED_STANCE_QUALITY)
+    disagree = len(rows) == 2 and abs(rows[0] - rows[1]) > _max_side_row_gap_px(cal, leg.angle_rad - pitch_rad)
+    if disagree:
+        q = min(q, DISAGREEING_SIDES_QUALITY)
     if debug is not None:
         _debug_pictures(debug, img, det, (leg, located, y0, row))
     extra = {"rows_px": [round(r, 3) for r in rows], "y0_px": round(y0, 3),
              "image_angle_deg": round(math.degrees(leg.angle_rad), 3), "sides": len(located),
              "raw_sinkage_mm": round(raw, 3), "canny_scale": det.threshold_scale, "leg_from": source}
+    if tie is not None and tie < STANCE_TIE_DEG:
+        extra["stance_tie_deg"] = round(tie, 3)
+    if disagree:
+        extra["sides_disagree"] = True
     return R.VisionResult(meth, max(0.0, raw), round(q, 3), None, extra=extra)
+
+
+def _locate_to_leg_end(gray: np.ndarray, sd: Side, cal: WheelLegCalibration, reach_px: float) -> bool:
+    """locate_side past the side's contour by reach_px, and when no stripe end is found there, on to the
+    calibrated leg end: merging can break a side's blob into pieces (its stripes' edges are sparse when
+    they line up with the pixel grid), and the stripes go on past the piece that became the side."""
+    if locate_side(gray, sd, cal.stripe_period_px, cal.band_width_px, reach_px, cal.settings):
+        return True
+    if cal.hub_px is None or cal.end_radius_px is None:
+        return False
+    rho_end = float((np.asarray(cal.hub_px) - sd.p0) @ sd.d) + cal.end_radius_px
+    far = rho_end + 4 * cal.band_width_px - sd.rho_range[1]
+    return far > reach_px + cal.stripe_period_px and locate_side(gray, sd, cal.stripe_period_px, cal.band_width_px,
+                                                                  far, cal.settings)
 
 
 def _int_contour(c: np.ndarray) -> np.ndarray:
