@@ -11,9 +11,9 @@ Per frame ([RW] §III):
 3. Region adjacency graph: w(i, j) = exp(-|F_i - F_j|^2 / sigma_F) for superpixels sharing more than
    one boundary pixel, F = mean L*u*v* scaled to unit range (L / 100, u / 100, v / 100).
 4. Normalized cut ([RW] Eq. 1-3; Shi & Malik): the second-smallest generalized eigenvector of
-   (D - W) y = lambda D y (sparse, ARPACK shift-invert around 0 via `scipy.sparse.linalg.eigsh`, or
-   dense `eigh` for small graphs), split at the threshold of least Ncut; the largest segment is split
-   again until N = 40 segments.
+   (D - W) y = lambda D y (shift-invert Lanczos on one sparse LU of D - W, or dense `eigh` for small
+   graphs), split at the threshold of least Ncut; the largest segment is split again until N = 40
+   segments.
 5. Segments touching the image bottom = soil. In each column crossing the wheel, the first non-soil
    pixel up from the soil is the wheel-soil boundary; the inner rim (masked, [RW]) and the wheel's
    outline are left out, so sinkage past the rim uses only the tyre part of the boundary. Superpixel
@@ -36,6 +36,7 @@ import argparse
 import math
 import sys
 from dataclasses import asdict, dataclass
+from functools import lru_cache
 from typing import Any
 
 import cv2
@@ -139,20 +140,11 @@ def superpixels(luv: np.ndarray, spacing_px: float) -> np.ndarray:
         gy = cv2.Sobel(ch, cv2.CV_32F, 0, 1, ksize=3)
         np.maximum(grad, cv2.magnitude(gx, gy), out=grad)
     markers = np.zeros((h, w), np.int32)
-    s = spacing_px
-    ny, nx = max(1, int(round(h / s))), max(1, int(round(w / s)))
-    lab = 1
-    for iy in range(ny):
-        y0, y1 = int(iy * h / ny), int((iy + 1) * h / ny)
-        for ix in range(nx):
-            x0, x1 = int(ix * w / nx), int((ix + 1) * w / nx)
-            # seed at the lowest gradient of the cell's central half (SLIC's perturbation)
-            cy0, cy1 = y0 + (y1 - y0) // 4, y1 - (y1 - y0) // 4
-            cx0, cx1 = x0 + (x1 - x0) // 4, x1 - (x1 - x0) // 4
-            cell = grad[cy0:cy1 + 1, cx0:cx1 + 1]
-            k = int(np.argmin(cell))
-            markers[cy0 + k // cell.shape[1], cx0 + k % cell.shape[1]] = lab
-            lab += 1
+    # seed at the lowest gradient of each cell's central half (SLIC's perturbation), all cells at once
+    cells, valid = _seed_cells(h, w, spacing_px)
+    g = np.where(valid, grad.ravel()[cells], np.inf)
+    seeds = cells[np.arange(cells.shape[0]), np.argmin(g, axis=1)]
+    markers.ravel()[seeds] = np.arange(1, seeds.size + 1, dtype=np.int32)
     relief = cv2.normalize(grad, None, 0, 255, cv2.NORM_MINMAX).astype(np.uint8)
     cv2.watershed(cv2.merge([relief, relief, relief]), markers)
     # watershed lines (-1) join the neighbour above / left (labels must cover every pixel)
@@ -166,43 +158,123 @@ def superpixels(luv: np.ndarray, spacing_px: float) -> np.ndarray:
     return markers - 1
 
 
+@lru_cache(maxsize=8)
+def _seed_cells(h: int, w: int, spacing_px: float) -> tuple[np.ndarray, np.ndarray]:
+    """Flat pixel indices of each seed cell's central half (row-major, padded) and which are real:
+    a regular grid of ny x nx cells, one row per cell (the same for every frame of a size)."""
+    ny, nx = max(1, int(round(h / spacing_px))), max(1, int(round(w / spacing_px)))
+    rows = []
+    for iy in range(ny):
+        y0, y1 = int(iy * h / ny), int((iy + 1) * h / ny)
+        for ix in range(nx):
+            x0, x1 = int(ix * w / nx), int((ix + 1) * w / nx)
+            cy0, cy1 = y0 + (y1 - y0) // 4, y1 - (y1 - y0) // 4
+            cx0, cx1 = x0 + (x1 - x0) // 4, x1 - (x1 - x0) // 4
+            ys, xs = np.arange(cy0, min(cy1 + 1, h)), np.arange(cx0, min(cx1 + 1, w))
+            rows.append((ys[:, None] * w + xs[None, :]).ravel())
+    width = max(r.size for r in rows)
+    cells = np.zeros((len(rows), width), np.int64)
+    valid = np.zeros((len(rows), width), bool)
+    for k, r in enumerate(rows):
+        cells[k, :r.size] = r
+        valid[k, :r.size] = True
+    cells.setflags(write=False)
+    valid.setflags(write=False)
+    return cells, valid
+
+
+def boundary_pairs(labels: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Keys lo * n + hi (lo < hi) of the label pairs that touch (4-neighbourhood), sorted, and how
+    many boundary pixel pairs each shares."""
+    sel = []
+    for a, b in ((labels[:, :-1], labels[:, 1:]), (labels[:-1, :], labels[1:, :])):
+        d = a != b
+        sel += [a[d], b[d]]
+    a = np.concatenate(sel[0::2]).astype(np.int64)
+    b = np.concatenate(sel[1::2]).astype(np.int64)
+    return np.unique(np.minimum(a, b) * n + np.maximum(a, b), return_counts=True)
+
+
 def adjacency(labels: np.ndarray, n: int, min_shared: int) -> tuple[np.ndarray, np.ndarray]:
     """Pairs (i < j) of labels sharing at least min_shared boundary pixel pairs (4-neighbourhood)."""
-    a = np.concatenate([labels[:, :-1].ravel(), labels[:-1, :].ravel()])
-    b = np.concatenate([labels[:, 1:].ravel(), labels[1:, :].ravel()])
-    diff = a != b
-    lo, hi = np.minimum(a[diff], b[diff]), np.maximum(a[diff], b[diff])
-    keys, counts = np.unique(lo.astype(np.int64) * n + hi, return_counts=True)
-    keep = counts >= min_shared
-    return (keys[keep] // n).astype(np.int64), (keys[keep] % n).astype(np.int64)
+    keys, counts = boundary_pairs(labels, n)
+    keep = keys[counts >= min_shared]
+    return keep // n, keep % n
 
 
-def _fiedler(w: np.ndarray, deg: np.ndarray) -> np.ndarray | None:
+def merged_adjacency(keys: np.ndarray, counts: np.ndarray, n: int, group: np.ndarray, n_groups: int,
+                     min_shared: int) -> tuple[np.ndarray, np.ndarray]:
+    """`adjacency` of the image relabelled by group (label -> group id) from the labels' boundary_pairs:
+    the boundary pixel pairs between two groups are those between their labels."""
+    gi, gj = group[keys // n], group[keys % n]
+    d = gi != gj
+    gk, inv = np.unique(np.minimum(gi[d], gj[d]) * n_groups + np.maximum(gi[d], gj[d]), return_inverse=True)
+    keep = gk[np.bincount(inv, weights=counts[d], minlength=gk.size) >= min_shared]
+    return keep // n_groups, keep % n_groups
+
+
+def _fiedler(w: np.ndarray, deg: np.ndarray, edges: tuple[np.ndarray, np.ndarray, np.ndarray]) -> np.ndarray | None:
     """Second-smallest generalized eigenvector of (D - W) y = lambda D y.
 
-    Equivalently the second-largest eigenvector of M = D^-1/2 W D^-1/2, whose largest is known
-    (D^1/2 1): Lanczos (`eigsh`, 'LA') on M with that one deflated; dense `eigh` for small graphs or
-    if Lanczos does not converge. The graphs have a few hundred nodes: dense matrices are cheaper
-    here than sparse ones (whose per-call overhead dominated)."""
+    Small graphs (<= 60 nodes): dense `eigh` of M = D^-1/2 W D^-1/2 (second-largest eigenvector).
+    Larger ones: shift-invert Lanczos. The spectrum of M crowds near 1 (a smooth graph), so Lanczos on
+    M needs ~60-100 matrix products and restarts; on B = D^1/2 (L + eps D)^-1 D^1/2 (L = D - W, sparse:
+    a RAG has ~5 edges a node, so one sparse LU) the wanted eigenvalue 1 / (lambda_2 + eps) stands
+    far from the rest and a few steps converge. The known eigenvector D^1/2 1 (lambda = 0) is
+    projected out of every Lanczos vector; full reorthogonalisation. edges: (i, j, w_ij), i != j,
+    each pair once, the same weights as w."""
     from scipy.linalg import eigh
-    from scipy.sparse.linalg import ArpackNoConvergence, eigsh
 
     n = deg.size
-    dinv = 1.0 / np.sqrt(np.maximum(deg, 1e-12))
-    v1 = np.sqrt(deg) / math.sqrt(float(deg.sum()))
-    m = dinv[:, None] * w * dinv[None, :]
     if n <= 60:
-        vals, vecs = eigh(m, subset_by_index=[n - 2, n - 1])
-        z = vecs[:, 0]
-    else:
-        try:
-            vals, vecs = eigsh(m - np.outer(v1, v1), k=1, which="LA", tol=1e-9, maxiter=20 * n,
-                               v0=np.linspace(-1, 1, n))
-            z = vecs[:, 0]
-        except ArpackNoConvergence:
-            vals, vecs = eigh(m, subset_by_index=[n - 2, n - 1])
-            z = vecs[:, 0]
-    return z * dinv
+        dinv = 1.0 / np.sqrt(np.maximum(deg, 1e-12))
+        vals, vecs = eigh(dinv[:, None] * w * dinv[None, :], subset_by_index=[n - 2, n - 1])
+        return vecs[:, 0] * dinv
+    return _fiedler_lanczos(deg, edges)
+
+
+FIEDLER_SHIFT = 1e-6  # eps above, relative to the degrees (lambda_2 of these graphs: ~1e-3 - 1e-2)
+FIEDLER_TOL = 1e-10  # Ritz residual relative to the Ritz value
+FIEDLER_MAX_STEPS = 120
+
+
+def _fiedler_lanczos(deg: np.ndarray, edges: tuple[np.ndarray, np.ndarray, np.ndarray]) -> np.ndarray | None:
+    import scipy.sparse as sp
+    from scipy.sparse.linalg import splu
+
+    n = deg.size
+    i, j, wv = edges
+    diag = np.arange(n)
+    lmat = sp.csc_matrix((np.concatenate([-wv, -wv, deg * (1.0 + FIEDLER_SHIFT)]),
+                          (np.concatenate([i, j, diag]), np.concatenate([j, i, diag]))), shape=(n, n))
+    try:
+        lu = splu(lmat, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+    except RuntimeError:  # singular (cannot happen for deg > 0 and eps > 0, but never crash on it)
+        return None
+    sq = np.sqrt(deg)
+    v1 = sq / math.sqrt(float(deg.sum()))
+    m = min(n - 1, FIEDLER_MAX_STEPS)
+    q = np.zeros((m + 1, n))
+    x = np.linspace(-1.0, 1.0, n)
+    x -= (v1 @ x) * v1
+    q[0] = x / np.linalg.norm(x)
+    t = np.zeros((m, m))  # the Lanczos tridiagonal
+    for k in range(m):
+        z = sq * lu.solve(sq * q[k])
+        z -= (v1 @ z) * v1
+        t[k, k] = q[k] @ z
+        for _ in range(2):  # full reorthogonalisation, twice is enough
+            z -= q[:k + 1].T @ (q[:k + 1] @ z)
+        beta = float(np.linalg.norm(z))
+        if k >= 3 or beta < 1e-14 * abs(t[k, k]):
+            vals, vecs = np.linalg.eigh(t[:k + 1, :k + 1])
+            theta, s = vals[-1], vecs[:, -1]
+            if beta * abs(s[-1]) <= FIEDLER_TOL * abs(theta) or beta < 1e-14 * abs(theta) or k == m - 1:
+                return (s @ q[:k + 1]) / sq
+        if k < m - 1:
+            t[k, k + 1] = t[k + 1, k] = beta
+            q[k + 1] = z / beta
+    return None
 
 
 def normalized_cuts(feat: np.ndarray, sizes: np.ndarray, ii: np.ndarray, jj: np.ndarray, sigma_f: float,
@@ -215,6 +287,7 @@ def normalized_cuts(feat: np.ndarray, sizes: np.ndarray, ii: np.ndarray, jj: np.
     np.add.at(w_all, (ii, jj), wv)
     w_all += w_all.T
     seg = np.zeros(n, np.int64)
+    pos = np.zeros(n, np.int64)  # node -> its index in the segment being split
     n_seg = 1
     stuck: set[int] = set()
     while n_seg < n_segments:
@@ -233,7 +306,9 @@ def normalized_cuts(feat: np.ndarray, sizes: np.ndarray, ii: np.ndarray, jj: np.
         if np.any(deg <= 0):  # an isolated node: cut it off
             cut = deg <= 0
         else:
-            y = _fiedler(sub, deg)
+            inside = (seg[ii] == target) & (seg[jj] == target)
+            pos[idx] = np.arange(idx.size)
+            y = _fiedler(sub, deg, (pos[ii[inside]], pos[jj[inside]], wv[inside]))
             if y is None:
                 stuck.add(target)
                 continue
@@ -268,10 +343,14 @@ def soil_mask_ncut(luv: np.ndarray, refs: tuple[np.ndarray, np.ndarray], s: Rimm
     n = int(labels.max()) + 1
     flat = labels.ravel()
     sizes = np.bincount(flat, minlength=n).astype(np.float64)
-    f = luv.reshape(-1, 3).astype(np.float64) / 100.0
+    lf = luv.reshape(-1, 3).astype(np.float64)
+    sums = np.column_stack([np.bincount(flat, weights=lf[:, c], minlength=n) for c in range(3)])
+    f = lf / 100.0
     feat = np.column_stack([np.bincount(flat, weights=f[:, c], minlength=n) for c in range(3)]) / np.maximum(
         sizes, 1)[:, None]
-    ii, jj = adjacency(labels, n, s.min_shared_px)
+    keys, counts = boundary_pairs(labels, n)
+    pair = keys[counts >= s.min_shared_px]
+    ii, jj = pair // n, pair % n
     seg = normalized_cuts(feat, sizes, ii, jj, s.sigma_f, s.segments)
     seg_img = seg[labels]
     # Group the segments: the ones touching the image bottom are soil ([RW]); the soil region then
@@ -279,14 +358,12 @@ def soil_mask_ncut(luv: np.ndarray, refs: tuple[np.ndarray, np.ndarray], s: Rimm
     # the soil segment it touches (a local test: a light gradient or a soft shadow across the soil
     # changes the colour step by step, the tyre edge in one step).
     nseg = int(seg.max()) + 1
-    fl = seg_img.ravel()
-    cnt = np.bincount(fl, minlength=nseg).astype(np.float64)
-    lf = luv.reshape(-1, 3).astype(np.float64)
-    means = np.column_stack([np.bincount(fl, weights=lf[:, c], minlength=nseg) for c in range(3)]) / np.maximum(
+    cnt = np.bincount(seg, weights=sizes, minlength=nseg)
+    means = np.column_stack([np.bincount(seg, weights=sums[:, c], minlength=nseg) for c in range(3)]) / np.maximum(
         cnt, 1)[:, None]
     soil_ref, tyre_ref = refs
     tau = 0.5 * float(np.linalg.norm(soil_ref - tyre_ref))
-    si, sj = adjacency(seg_img, nseg, s.min_shared_px)
+    si, sj = merged_adjacency(keys, counts, n, seg, nseg, s.min_shared_px)
     nbrs: list[list[int]] = [[] for _ in range(nseg)]
     for a_, b_ in zip(si.tolist(), sj.tolist(), strict=True):
         nbrs[a_].append(b_)
@@ -506,9 +583,11 @@ def measure(img: np.ndarray | None, cal: RimmedCalibration | None, method: str |
     hdist = abs(b) / math.hypot(a, 1.0)
     sink = cal.wheel_radius_mm - hdist if b < 0 else cal.wheel_radius_mm + hdist
     # interface angles at the two ends of the boundary (entry on the side of travel): the end of
-    # the boundary is extrapolated along its last 25 mm to the tyre's outline (the margin left out)
-    left = _end_on_rim(mm[mm[:, 0] <= mm[0, 0] + 25.0], cal.wheel_radius_mm, mm[0], -1.0)
-    right = _end_on_rim(mm[mm[:, 0] >= mm[-1, 0] - 25.0], cal.wheel_radius_mm, mm[-1], +1.0)
+    # the boundary is extrapolated along its last 25 mm to the tyre's outline (the margin left out),
+    # or along the fitted line when that end stretch does not reach the outline (the segmentation
+    # stopped short of the tyre there)
+    left = _end_on_rim(mm[mm[:, 0] <= mm[0, 0] + 25.0], cal.wheel_radius_mm, mm[0], -1.0, (a, b))
+    right = _end_on_rim(mm[mm[:, 0] >= mm[-1, 0] - 25.0], cal.wheel_radius_mm, mm[-1], +1.0, (a, b))
 
     def tia(p: np.ndarray) -> float:
         return math.degrees(math.acos(max(-1.0, min(1.0, -p[1] / math.hypot(p[0], p[1])))))
@@ -558,17 +637,18 @@ def _robust_line(mm: np.ndarray, inlier_mm: float) -> tuple[float, float, np.nda
     shadowed bit of soil left out, soil grown into the tyre): the line with the most points within
     inlier_mm over deterministic pairs of points (RANSAC-like), then least squares on those points."""
     n = mm.shape[0]
-    best_keep, best_n = np.ones(n, bool), -1
     idx = np.linspace(0, n - 1, min(n, 24)).astype(int)
-    for i in idx:
-        for j in idx:
-            if mm[j, 0] - mm[i, 0] < 20.0:
-                continue
-            a = (mm[j, 1] - mm[i, 1]) / (mm[j, 0] - mm[i, 0])
-            b = mm[i, 1] - a * mm[i, 0]
-            keep = np.abs(mm[:, 1] - (a * mm[:, 0] + b)) <= 2.0 * inlier_mm
-            if keep.sum() > best_n:
-                best_n, best_keep = int(keep.sum()), keep
+    # all candidate pairs at once, in the order (i, j) of a double loop; the first with the most inliers
+    i, j = np.repeat(idx, idx.size), np.tile(idx, idx.size)
+    dx = mm[j, 0] - mm[i, 0]
+    ok = dx >= 20.0
+    best_keep = np.ones(n, bool)
+    if ok.any():
+        i, j, dx = i[ok], j[ok], dx[ok]
+        a = (mm[j, 1] - mm[i, 1]) / dx
+        b = mm[i, 1] - a * mm[i, 0]
+        inl = np.abs(mm[None, :, 1] - (a[:, None] * mm[None, :, 0] + b[:, None])) <= 2.0 * inlier_mm
+        best_keep = inl[int(np.argmax(inl.sum(axis=1)))]
     a, b = np.polyfit(mm[best_keep, 0], mm[best_keep, 1], 1)
     keep = np.abs(mm[:, 1] - (a * mm[:, 0] + b)) <= 2.0 * inlier_mm  # the inliers of the refined line
     if keep.sum() >= 3:
@@ -576,20 +656,29 @@ def _robust_line(mm: np.ndarray, inlier_mm: float) -> tuple[float, float, np.nda
     return float(a), float(b), keep
 
 
-def _end_on_rim(pts: np.ndarray, radius: float, fallback: np.ndarray, side: float) -> np.ndarray:
-    """Where the line through an end stretch of the boundary meets the circle of the wheel radius."""
-    if pts.shape[0] < 4 or np.ptp(pts[:, 0]) < 3.0:
-        return fallback
-    a, b = np.polyfit(pts[:, 0], pts[:, 1], 1)
-    # (x, a x + b) on x^2 + y^2 = R^2
+def _circle_x(a: float, b: float, radius: float, side: float) -> float | None:
+    """x where the line y = a x + b meets x^2 + y^2 = radius^2 on the given side (-1 left, +1 right)."""
     qa, qb, qc = 1 + a * a, 2 * a * b, b * b - radius * radius
     disc = qb * qb - 4 * qa * qc
     if disc < 0:
-        return fallback
-    x = (-qb + side * math.sqrt(disc)) / (2 * qa)
-    if abs(x - fallback[0]) > 20.0:
-        return fallback
-    return np.array([x, a * x + b])
+        return None
+    return (-qb + side * math.sqrt(disc)) / (2 * qa)
+
+
+def _end_on_rim(pts: np.ndarray, radius: float, fallback: np.ndarray, side: float,
+                line: tuple[float, float]) -> np.ndarray:
+    """Where the boundary meets the circle of the wheel radius: the line through its end stretch
+    (pts) extended, when that lands within 20 mm of the end point; else the fitted line `line` (a, b)
+    extended (an end stretch far from the outline: the segmentation stopped short there); the end
+    point itself when neither meets the circle."""
+    if pts.shape[0] >= 4 and np.ptp(pts[:, 0]) >= 3.0:
+        a, b = np.polyfit(pts[:, 0], pts[:, 1], 1)
+        x = _circle_x(a, b, radius, side)
+        if x is not None and abs(x - fallback[0]) <= 20.0:
+            return np.array([x, a * x + b])
+    a, b = line
+    x = _circle_x(a, b, radius, side)
+    return fallback if x is None else np.array([x, a * x + b])
 
 
 # ----------------------------------------------------------------------------------- calibration
