@@ -61,7 +61,7 @@ def test_tied_stance_is_never_confidently_wrong(where, seed, node, index, state,
     image, shown = _frame(seed, node, index, state)
     r = _measure(seed, node, image, pitch)
     confident = r.sinkage_mm is not None and r.quality >= MIN_QUALITY
-    assert not confident or abs(r.sinkage_mm - shown) <= 2.0, f"{where}: {r.sinkage_mm} q {r.quality}, shown {shown:.2f}"
+    assert not confident or abs(r.sinkage_mm - shown) <= 2.0, f"{where}: {r.sinkage_mm} q{r.quality}, shown {shown:.2f}"
 
 
 def test_the_stage_measures_like_the_run():
