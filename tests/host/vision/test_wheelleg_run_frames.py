@@ -3,7 +3,7 @@ wrong numbers"). Each frame is rendered here, deterministically, from the world 
 saw: the state's values are those of the run's truth.csv at that instant (`wheelsink run --scenario S
 --seed N`, node, capture time), the renderer seed is the run's seed + node - 1 (hil_sim/tools/run.py),
 the frame index is the capture's, and the pitch is the node's STATE pitch at the capture, as the daemon
-gives it; the calibration is the run's own (`wheelleg_sim_calibration`). The expectation is the
+gives it; the calibration is the run's own (`wheelleg_sim_calibration(seed)`, for every node). The expectation is the
 renderer's truth of that frame (`eq5_sinkage_mm`, what the image shows)."""
 
 from __future__ import annotations
@@ -41,15 +41,15 @@ def _frame(seed: int, node: int, index: int, state: tuple) -> tuple:
     return fr.image, fr.truth.eq5_sinkage_mm
 
 
-def _measure(seed: int, node: int, image, pitch_rad: float):
-    cal = W.WheelLegCalibration.from_json(wheelleg_sim_calibration(seed + node - 1))
+def _measure(seed: int, image, pitch_rad: float):
+    cal = W.WheelLegCalibration.from_json(wheelleg_sim_calibration(seed))  # the run's, one for all nodes
     return W.measure(image, cal, pitch_rad=pitch_rad)
 
 
 @pytest.mark.parametrize("where,seed,node,index,state,pitch", CLEAR, ids=[c[0].split(" (")[0] for c in CLEAR])
 def test_clear_frames_are_measured_right(where, seed, node, index, state, pitch):
     image, shown = _frame(seed, node, index, state)
-    r = _measure(seed, node, image, pitch)
+    r = _measure(seed, image, pitch)
     assert r.sinkage_mm is not None, f"{where}: {r.reason}"
     assert r.quality >= MIN_QUALITY, f"{where}: {r.quality} {r.extra}"
     assert abs(r.sinkage_mm - shown) <= 1.0, f"{where}: {r.sinkage_mm:.2f} mm, shown {shown:.2f} {r.extra}"
@@ -59,7 +59,7 @@ def test_clear_frames_are_measured_right(where, seed, node, index, state, pitch)
 @pytest.mark.parametrize("where,seed,node,index,state,pitch", TIED, ids=[c[0].split(" (")[0] for c in TIED])
 def test_tied_stance_is_never_confidently_wrong(where, seed, node, index, state, pitch):
     image, shown = _frame(seed, node, index, state)
-    r = _measure(seed, node, image, pitch)
+    r = _measure(seed, image, pitch)
     confident = r.sinkage_mm is not None and r.quality >= MIN_QUALITY
     assert not confident or abs(r.sinkage_mm - shown) <= 2.0, f"{where}: {r.sinkage_mm} q{r.quality}, shown {shown:.2f}"
 
