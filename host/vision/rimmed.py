@@ -218,9 +218,9 @@ def _fiedler(w: np.ndarray, deg: np.ndarray, edges: tuple[np.ndarray, np.ndarray
 
     Small graphs (<= 60 nodes): dense `eigh` of M = D^-1/2 W D^-1/2 (second-largest eigenvector).
     Larger ones: shift-invert Lanczos. The spectrum of M crowds near 1 (a smooth graph), so Lanczos on
-    M needs ~60-100 matrix products and restarts; on B = D^1/2 (L + eps D)^-1 D^1/2 (L = D - W, sparse:
-    a RAG has ~5 edges a node, so one sparse LU) the wanted eigenvalue 1 / (lambda_2 + eps) stands
-    far from the rest and a few steps converge. The known eigenvector D^1/2 1 (lambda = 0) is
+    M needs many matrix products and restarts; on B = D^1/2 (L + eps D)^-1 D^1/2 (L = D - W, sparse:
+    a RAG has a handful of edges a node, so one sparse LU) the wanted eigenvalue 1 / (lambda_2 + eps)
+    stands far from the rest and a few steps converge. The known eigenvector D^1/2 1 (lambda = 0) is
     projected out of every Lanczos vector; full reorthogonalisation. L + eps D is factored densely
     (Cholesky) up to `FIEDLER_DENSE_MAX` nodes, where that is cheaper than the sparse LU's set-up.
     edges: (i, j, w_ij), i != j, each pair once, the same weights as w."""
@@ -235,7 +235,7 @@ def _fiedler(w: np.ndarray, deg: np.ndarray, edges: tuple[np.ndarray, np.ndarray
     return y
 
 
-FIEDLER_SHIFT = 1e-6  # eps above, relative to the degrees (lambda_2 of these graphs: ~1e-3 - 1e-2)
+FIEDLER_SHIFT = 1e-6  # eps above, relative to the degrees: far below lambda_2, far above rounding
 FIEDLER_TOL = 1e-10  # Ritz residual relative to the Ritz value
 FIEDLER_MAX_STEPS = 120
 FIEDLER_DENSE_MAX = 160  # nodes up to which a dense Cholesky of L + eps D is cheaper than a sparse LU

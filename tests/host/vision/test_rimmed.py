@@ -96,11 +96,16 @@ def test_fiedler_vector_is_the_generalized_eigenvector():
     from scipy.linalg import eigh
 
     rng = np.random.default_rng(3)
-    for side in (6, 17):  # 36 nodes: dense path; 289 nodes: Lanczos
+    # 36 nodes: dense path; 100 (dense Cholesky) and 289 (sparse LU) nodes: Lanczos; 289 nodes in two
+    # components (lambda_2 = 0: the vector is the components' indicator, D-orthogonal to 1)
+    for side, split in ((6, False), (10, False), (17, False), (17, True)):
         n = side * side
         idx = np.arange(n).reshape(side, side)
         i = np.concatenate([idx[:, :-1].ravel(), idx[:-1, :].ravel()])
         j = np.concatenate([idx[:, 1:].ravel(), idx[1:, :].ravel()])
+        if split:  # no edges across between columns 7 and 8
+            keep = ~((i % side == 7) & (j % side == 8))
+            i, j = i[keep], j[keep]
         wv = rng.uniform(0.05, 1.0, i.size)
         w = np.zeros((n, n))
         w[i, j] = wv
@@ -109,7 +114,8 @@ def test_fiedler_vector_is_the_generalized_eigenvector():
         y = RM._fiedler(w, deg, (i, j, wv))
         assert y is not None
         _, vecs = eigh(np.diag(deg) - w, np.diag(deg), subset_by_index=[1, 1])
-        ref = vecs[:, 0]
+        ref = vecs[:, 0] - (vecs[:, 0] @ deg) / deg.sum()  # the Ncut constraint y' D 1 = 0 (lambda_2 = 0:
+        # eigh's null-space vector mixes in the constant)
         cos = abs(y @ (deg * ref)) / math.sqrt((y @ (deg * y)) * (ref @ (deg * ref)))
         assert cos > 1 - 1e-9, (n, cos)
 
