@@ -18,12 +18,14 @@ from host.vision.stage import measurer_for
 MIN_QUALITY = 0.5  # the fusion's threshold: below it a result gets no weight
 
 # (run, node, seed of the run, frame index, WheelLegState fields from truth.csv, STATE pitch rad)
-CLEAR = [  # one stance leg, both sides visible: must be measured, confidently and right
+CLEAR = [  # one stance leg, both sides visible: must be measured from both sides, confidently and right
     ("flat-loose-ssc3 seed 3 node 1 t=39.4 s (was 92.08 mm, q 0.79: a side's contour ended on stripes)", 3, 1, 197,
      (39.4, 23.8758490, 0.0035377, 47.4149, 3939.9642, 0.0), 0.006352586671710014),
     ("flat-dense-ssc3 seed 3 node 1 t=39.4 s (was 54.28 mm, q 0.85: one side's stripe end on a dip)", 3, 1, 197,
      (39.4, 23.8758490, 0.0066124, 30.9417, 3939.9330, 0.0), 0.009447460994124413),
-    ("slope-ssc3 seed 4 node 2 t=31.0 s (was 35.15 mm, q 0.96: one side's stripe end on a dip)", 4, 2, 155,
+    ("flat-loose-ssc3 seed 4 node 1 t=39.4 s (was 48.12 mm against 45.99 shown, q 0.76: one side only)", 4, 1, 197,
+     (39.4, 23.8758490, 0.0065024, 47.6232, 3939.9389, 0.0), 0.009856825694441795),
+    ("slope-ssc3 seed 4 node 2 t=31.0 s (was 28.31 mm against 29.13 shown, q 0.77: one side only)", 4, 2, 155,
      (31.0, 18.8748109, -0.0019710, 30.0144, 3100.0167, 0.0), -0.0023969877511262894),
 ]
 TIED = [  # two legs ~36 deg either side of down: the wheel's stance leg depends on the pitch's last 0.2 deg
