@@ -28,17 +28,21 @@ CLEAR = [  # one stance leg, both sides visible: must be measured from both side
     ("slope-ssc3 seed 4 node 2 t=31.0 s (was 28.31 mm against 29.13 shown, q 0.77: one side only)", 4, 2, 155,
      (31.0, 18.8748109, -0.0019710, 30.0144, 3100.0167, 0.0), -0.0023969877511262894),
 ]
-TIED = [  # two legs ~36 deg either side of down: the wheel's stance leg depends on the pitch's last 0.2 deg
+HARD = [  # must not be confidently wrong (measured right, or quality < 0.5, or refused)
+    # two legs ~36 deg either side of down: the wheel's stance leg depends on the pitch's last 0.2 deg
     ("flat-loose-ssc3 seed 3 node 1 t=1.0 s (was 47.47 mm against 44.34 shown, q 0.59)", 3, 1, 5,
-     (1.0, 0.6059860, -0.0240729, 47.3890, 99.5644, 0.0), -0.020911073312163353),
+     (1.0, 0.6059860, -0.0240729, 47.3890, 99.5644, 0.0), -0.020911073312163353, "normal"),
     ("slope-ssc3 seed 4 node 2 t=17.4 s (was 31.92 mm against 5.71 shown, q 0.65)", 4, 2, 87,
-     (17.4, 10.7982293, 0.1183374, 5.4803, 1739.4500, 0.122173), 0.11473187804222107),
+     (17.4, 10.7982293, 0.1183374, 5.4803, 1739.4500, 0.122173), 0.11473187804222107, "normal"),
+    # the same world as a CLEAR frame, with --camera wheelleg:shadow
+    ("slope-ssc3 seed 4 node 2 t=31.0 s, shadow (was 108.29 mm against 29.13 shown, q >= 0.5)", 4, 2, 155,
+     (31.0, 18.8748109, -0.0019710, 30.0144, 3100.0167, 0.0), -0.0023969877511262894, "shadow"),
 ]
 
 
-def _frame(seed: int, node: int, index: int, state: tuple) -> tuple:
+def _frame(seed: int, node: int, index: int, state: tuple, condition: str = "normal") -> tuple:
     t, shaft, pitch, sink, hub_x, terrain = state
-    cam = WheelLegCamera("normal", seed + node - 1)
+    cam = WheelLegCamera(condition, seed + node - 1)
     fr = cam.render(WheelLegState(t, shaft, pitch, sink, ground_x_mm=hub_x, terrain_pitch_rad=terrain), index)
     return fr.image, fr.truth.eq5_sinkage_mm
 
@@ -58,9 +62,9 @@ def test_clear_frames_are_measured_right(where, seed, node, index, state, pitch)
     assert r.extra["sides"] == 2
 
 
-@pytest.mark.parametrize("where,seed,node,index,state,pitch", TIED, ids=[c[0].split(" (")[0] for c in TIED])
-def test_tied_stance_is_never_confidently_wrong(where, seed, node, index, state, pitch):
-    image, shown = _frame(seed, node, index, state)
+@pytest.mark.parametrize("where,seed,node,index,state,pitch,condition", HARD, ids=[c[0].split(" (")[0] for c in HARD])
+def test_hard_frames_are_never_confidently_wrong(where, seed, node, index, state, pitch, condition):
+    image, shown = _frame(seed, node, index, state, condition)
     r = _measure(seed, image, pitch)
     confident = r.sinkage_mm is not None and r.quality >= MIN_QUALITY
     assert not confident or abs(r.sinkage_mm - shown) <= 2.0, f"{where}: {r.sinkage_mm} q{r.quality}, shown {shown:.2f}"
