@@ -56,10 +56,9 @@ def _row(name: str, value: float, unit: str, baseline: str, baseline_value: floa
 
 
 def _pinned():
-    from threadpoolctl import threadpool_limits
+    from host.vision.threads import one_thread
 
-    cv2.setNumThreads(1)
-    return threadpool_limits(1)
+    return one_thread()
 
 
 # ------------------------------------------------------------------------------------- wheel-legs

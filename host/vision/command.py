@@ -95,6 +95,9 @@ def read_angle_csv(path: str, images: list[str]) -> list[tuple[float, float | No
 
 
 def run(a: argparse.Namespace) -> int:
+    from host.vision.threads import one_thread
+
+    one_thread()  # as in the daemon: the same arithmetic, the speed `make bench` reports
     if a.action == "calibrate":
         return _calibrate(a)
     if a.action == "measure":

@@ -258,7 +258,9 @@ class VisionStages(Stage):
 
     def __init__(self, log_path: Any = None, lockstep: bool = False, restart_backoff_s: float = 2.0):
         from host.record.jsonl import JsonlLog
+        from host.vision.threads import one_thread
 
+        one_thread()  # every camera's vision on its own thread, each one thread of OpenCV / BLAS
         self.lockstep = lockstep
         self.restart_backoff_s = restart_backoff_s
         self.by_camera: dict[str, VisionStage] = {}
