@@ -348,7 +348,9 @@ def test_log_file_size_limit_pauses_logging_and_keeps_reading(tmp_path):
 def tiny_disk(tmp_path):
     mnt = tmp_path / "disk"
     mnt.mkdir()
-    r = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=256k", "tmpfs", str(mnt)], capture_output=True)
+    # 1 MiB: the space freed after the fill must hold both logs' backlogs (messages + estimates, ~200 KB in
+    # the test), or the resumed writers fill the disk again within the second between two stats files
+    r = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1m", "tmpfs", str(mnt)], capture_output=True)
     if r.returncode != 0:
         pytest.skip(f"cannot mount a tmpfs here (needs root): {r.stderr.decode().strip()}")
     yield mnt
