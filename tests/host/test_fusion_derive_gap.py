@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import csv
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -27,8 +28,9 @@ def handcheck(tmp_path_factory) -> Path:
     from hil_sim.cameras.export import export
 
     out = tmp_path_factory.mktemp("handcheck") / "bin"
-    # a soil bin: 90 frames over the stance at 5 Hz, 45 mm deep, another renderer seed than the runs below
-    export("wheelleg", VARIED["condition"], 90, out, seed=100, soil=VARIED["soil"], shape=VARIED["shape"],
+    # a soil bin: 120 frames over the stance at 5 Hz, 45 mm deep, another renderer seed than the runs below
+    # (the end knots, ±36°, are the hand-over between two legs: their tied frames are left out, see below)
+    export("wheelleg", VARIED["condition"], 120, out, seed=100, soil=VARIED["soil"], shape=VARIED["shape"],
            drive_kwargs={"sinkage_mid_mm": 45.0})
     return out
 
@@ -44,7 +46,12 @@ def test_cli_recovers_the_true_gap_of_a_world_it_was_not_derived_on(handcheck, t
     rc, out, err = _derive(capsys, str(handcheck / "handcheck.csv"), "--calib",
                            str(handcheck / "vision_calibration.json"), "--out", str(gap))
     assert rc == 0, err
-    assert "frames used 90 of 90 rows" in out and not err
+    low = _low_quality_rows(err)
+    assert err.count("\n") == len(low)  # nothing else on stderr
+    # left out are only hand-over frames, where two legs are equally near vertical (vision's quality < 0.5)
+    theta = {i + 2: abs(float(r["theta_w_deg"])) for i, r in enumerate(_rows(handcheck))}  # file line -> |θW|
+    assert len(low) <= 6 and all(theta[line] > 33.0 for line in low), (low, err)
+    assert f"frames used {120 - len(low)} of 120 rows" in out
     model = VisionGapModel.load(gap)
     truth = json.loads((handcheck / "truth.json").read_text())["frames"]
     th = [f["truth"]["theta_w_rad"] for f in truth]
@@ -56,9 +63,14 @@ def test_cli_recovers_the_true_gap_of_a_world_it_was_not_derived_on(handcheck, t
     contact = [i for i, k in enumerate(model.theta_knots_rad) if -0.45 < k < -0.05]
     assert all(model.rel_gap[i] - DEFAULT_GAP.rel_gap[i] > 0.05 for i in contact)
     prov = model.provenance
-    assert prov["frames_used"] == 90 and prov["refused"] == 0 and prov["bad_rows"] == 0
+    assert prov["frames_used"] == 120 - len(low) and prov["refused"] == 0 and prov["bad_rows"] == 0
     assert prov["residual_rms_mm"] < 0.5 * prov["vision_minus_truth_rms_mm"]
     assert len(prov["frames_per_knot"]) == 13 and prov["ridge_filled_knots_deg"] == []
+
+
+def _low_quality_rows(err: str) -> list[int]:
+    """File lines of the rows reported as `low quality: CSV:LINE IMAGE: quality Q`."""
+    return [int(m) for m in re.findall(r"^low quality: .*?:(\d+) ", err, re.M)]
 
 
 def _rows(handcheck: Path) -> list[dict]:
@@ -95,7 +107,9 @@ def test_bad_rows_and_refused_images_are_reported_and_left_out(handcheck, tmp_pa
     assert f"{csv_p}:{first_bad + 3}: sinkage_mm -3 is outside [0, 300]" in err
     assert f"refused: {csv_p}:{first_bad + 4} black.png: black image" in err
     prov = VisionGapModel.load(gap).provenance
-    assert (prov["rows"], prov["bad_rows"], prov["refused"], prov["frames_used"]) == (len(good) + 5, 4, 1, len(good))
+    low = _low_quality_rows(err)  # the hand-over frames, as in the test above
+    assert (prov["rows"], prov["bad_rows"], prov["refused"], prov["frames_used"]) == (len(good) + 5, 4, 1,
+                                                                                      len(good) - len(low))
 
 
 def test_too_few_frames_per_knot_is_an_error_unless_filled(handcheck, tmp_path, capsys):
