@@ -44,6 +44,8 @@ class PitchHistory:
         self._t: deque[int] = deque(maxlen=keep)
         self._p: deque[float] = deque(maxlen=keep)
         self._cv = threading.Condition()
+        self._stalled = False  # a wait expired and no telemetry came since: do not wait again until it does
+        self.wait_timeouts = 0
 
     def add(self, t_us: int, pitch_rad: float) -> None:
         with self._cv:
@@ -52,15 +54,24 @@ class PitchHistory:
                 self._p.clear()
             self._t.append(int(t_us))
             self._p.append(float(pitch_rad))
+            self._stalled = False
             self._cv.notify_all()
 
     def at(self, t_us: int | None, wait_s: float = 0.0) -> float | None:
-        """Pitch of the STATE nearest to t_us; waits up to wait_s for telemetry past t_us (lockstep)."""
+        """Pitch of the STATE nearest to t_us; waits up to wait_s for telemetry past t_us (lockstep).
+
+        The wait includes a node that has sent nothing yet: a run's first frame is often measured before the
+        first STATE is read, and taking no pitch then (or the pitch whenever it happens to come) made same-seed
+        lockstep runs differ. A wait that expires is counted, and the next ones are skipped until telemetry comes
+        (a camera whose wheel is silent costs one wait, not one per frame)."""
         with self._cv:
-            if t_us is not None and wait_s > 0 and self._t:  # no telemetry yet from this node: do not wait
+            if t_us is not None and wait_s > 0 and not self._stalled:
                 end = time.monotonic() + wait_s
-                while self._t[-1] < t_us and time.monotonic() < end:
+                while (not self._t or self._t[-1] < t_us) and time.monotonic() < end:
                     self._cv.wait(max(0.0, end - time.monotonic()))
+                if not self._t or self._t[-1] < t_us:
+                    self.wait_timeouts += 1
+                    self._stalled = True
             if not self._t:
                 return None
             if t_us is None:
@@ -205,6 +216,7 @@ class VisionStage:
     def stats(self) -> dict:
         return {"node": self.node, "frames_in": self.frames_in, "processed": self.processed,
                 "dropped": self.dropped, "errors": self.errors, "restarts": self.restarts,
+                "pitch_wait_timeouts": self.pitch.wait_timeouts if self.pitch is not None else 0,
                 "last_error": self.last_error, "mode": "lockstep" if self.lockstep else "real time"}
 
 

@@ -92,6 +92,20 @@ def test_pitch_at_capture_time():
     t.join()
 
 
+def test_pitch_waits_for_a_nodes_first_telemetry_and_gives_up_once_on_a_silent_one():
+    h = PitchHistory()  # a run's first frame, measured before the node's first STATE was read
+    t = threading.Thread(target=lambda: (time.sleep(0.1), h.add(0, 0.02)))
+    t.start()
+    assert h.at(0, wait_s=2.0) == 0.02  # not None (which measured the frame with no pitch at all)
+    t.join()
+    assert h.wait_timeouts == 0
+    silent = PitchHistory()
+    assert silent.at(0, wait_s=0.05) is None and silent.wait_timeouts == 1
+    assert silent.at(200_000, wait_s=30.0) is None and silent.wait_timeouts == 1  # stalled: no second wait
+    silent.add(0, 0.01)  # telemetry again: the next frame waits again
+    assert silent.at(20_000, wait_s=0.05) == 0.01 and silent.wait_timeouts == 2
+
+
 class Vanishing(CameraSource):
     """A device that works, disappears (read fails, reopen fails), then comes back."""
 
