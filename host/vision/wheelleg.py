@@ -120,7 +120,7 @@ class Detection:
     sides: list[Side]
     legs: list[Leg]
     threshold_scale: float
-    gray: np.ndarray = field(repr=False, default=None)  # type: ignore[assignment]
+    gray: GrayImage = field(repr=False, default=None)  # type: ignore[assignment]  # FrameGray with a roi
 
 
 def _med(a: np.ndarray) -> float:
@@ -153,9 +153,54 @@ def _odd_samples(period_px: float, step_px: float = FINE_STEP_PX) -> tuple[int, 
     return m, period_px / m
 
 
-def _sample(gray: np.ndarray, pts_u: np.ndarray, pts_v: np.ndarray) -> np.ndarray:
+class FrameGray:
+    """A colour frame's grey image, converted where it is used: a box (the stance region and a margin)
+    first, the whole frame the first time a sample reaches outside the box. The conversion is per pixel
+    (the box converted alone equals that part of the whole frame's grey) and writes into one frame-sized
+    image; a sample is read from it before the whole frame is converted only when all its bilinear taps
+    lie inside the box: every sample is the one the whole frame's grey gives."""
+
+    __slots__ = ("_img", "box", "image", "_whole")
+
+    def __init__(self, img: np.ndarray, box: tuple[int, int, int, int]):
+        x0, y0, x1, y1 = box
+        self._img = img
+        self.box = box
+        self.image = np.empty(img.shape[:2], np.uint8)  # grey inside the box (all of it once _whole)
+        cv2.cvtColor(img[y0:y1, x0:x1], _GRAY_CODES[img.shape[2]], dst=self.image[y0:y1, x0:x1])
+        self._whole = False
+
+    def whole(self) -> np.ndarray:
+        if not self._whole:
+            cv2.cvtColor(self._img, _GRAY_CODES[self._img.shape[2]], dst=self.image)
+            self._whole = True
+        return self.image
+
+    def sample(self, pts_u: np.ndarray, pts_v: np.ndarray) -> np.ndarray:
+        u = pts_u.astype(np.float32, copy=False)
+        v = pts_v.astype(np.float32, copy=False)
+        x0, y0, x1, y1 = self.box
+        # (NaN fails these comparisons: the whole frame then.)
+        inside = self._whole or (u.size > 0 and u.min() >= x0 and u.max() <= x1 - 2 and v.min() >= y0
+                                 and v.max() <= y1 - 2)
+        return _remap(self.image if inside else self.whole(), u, v)
+
+
+_GRAY_CODES = {3: cv2.COLOR_BGR2GRAY, 4: cv2.COLOR_BGRA2GRAY}  # as image_checks.to_gray
+
+
+GrayImage = np.ndarray | FrameGray
+
+
+def _remap(gray: np.ndarray, pts_u: np.ndarray, pts_v: np.ndarray) -> np.ndarray:
     return cv2.remap(gray, pts_u.astype(np.float32, copy=False), pts_v.astype(np.float32, copy=False),
                      cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0).astype(np.float32)
+
+
+def _sample(gray: GrayImage, pts_u: np.ndarray, pts_v: np.ndarray) -> np.ndarray:
+    if isinstance(gray, FrameGray):
+        return gray.sample(pts_u, pts_v)
+    return _remap(gray, pts_u, pts_v)
 
 
 def _line_points(u0: np.ndarray, v0: np.ndarray, du: float, dv: float,
@@ -187,7 +232,7 @@ def _modulation(prof: np.ndarray, period_px: float, step_px: float, m: int) -> n
     return cv2.divide(cv2.magnitude(re, im), np.maximum(mean, np.float32(8.0)), scale=2.0)
 
 
-def _axis_profile(gray: np.ndarray, side: Side, lams: np.ndarray, rho0: float, rho1: float,
+def _axis_profile(gray: GrayImage, side: Side, lams: np.ndarray, rho0: float, rho1: float,
                   step: float) -> np.ndarray:
     rho = np.arange(rho0, rho1, step)
     pu, pv = _line_points(side.p0[0] + lams * side.n[0], side.p0[1] + lams * side.n[1], side.d[0], side.d[1],
@@ -195,7 +240,7 @@ def _axis_profile(gray: np.ndarray, side: Side, lams: np.ndarray, rho0: float, r
     return _sample(gray, pu, pv)
 
 
-def stripe_modulation(gray: np.ndarray, side: Side, period_px: float) -> float:
+def stripe_modulation(gray: GrayImage, side: Side, period_px: float) -> float:
     m, step = _odd_samples(period_px)
     r0, r1 = side.rho_range
     prof = _axis_profile(gray, side, np.array([0.0]), r0 + 2, max(r0 + 2 + 3 * period_px, r1 - 2), step)
@@ -358,7 +403,7 @@ def _may_hold_spoke_side(blob: Side, hub_px: tuple[float, float], separation_px:
     return any(max(0.0, a - t, t - b) <= slack for t in (0.5 * separation_px, -0.5 * separation_px))
 
 
-def _split_bands(gray: np.ndarray, blob: Side, period_px: float, band_px: float,
+def _split_bands(gray: GrayImage, blob: Side, period_px: float, band_px: float,
                  s: WheelLegSettings) -> list[Side]:
     """The striped bands inside a blob, found on the image: runs of high stripe amplitude across it.
 
@@ -423,7 +468,7 @@ def _split_bands(gray: np.ndarray, blob: Side, period_px: float, band_px: float,
     return out
 
 
-def _band_centres(gray: np.ndarray, sd: Side, rho_cs: tuple[float, ...], half_len: float, period_px: float,
+def _band_centres(gray: GrayImage, sd: Side, rho_cs: tuple[float, ...], half_len: float, period_px: float,
                   band_px: float) -> list[tuple[float, float] | None]:
     """Band centre and width (lambda) from short stretches of the band around each of rho_cs (sampled
     and demodulated together: the rows do not mix)."""
@@ -474,7 +519,7 @@ def _refine_windows(sd: Side, period_px: float) -> tuple[float, float, float] | 
     return r0 + half + period_px, r0 + max(0.6 * length, 2 * half + 2 * period_px), half
 
 
-def _refine_axis(gray: np.ndarray, sd: Side, period_px: float, band_px: float) -> bool:
+def _refine_axis(gray: GrayImage, sd: Side, period_px: float, band_px: float) -> bool:
     """Re-aim the side's axis through the band centres measured at two places in its upper part (a
     contour merged with gravel or a neighbour tilts its fitted line by degrees)."""
     win = _refine_windows(sd, period_px)
@@ -515,9 +560,18 @@ def detect(img: np.ndarray, period_px: float, band_px: float, hub_px: tuple[floa
     straight down, i.e. the pitch), only blobs within `max_from_down_rad` (+5 deg) of it are analysed
     and the threshold cascade goes on until such a leg is found: a shadowed stance leg must not lose
     to a lit swing leg. `roi` (x0, y0, x1, y1): the edge stages run on that part of the image only."""
-    gray = to_gray(img)
-    x0, y0, x1, y1 = roi if roi is not None else (0, 0, gray.shape[1], gray.shape[0])
-    sub = gray[y0:y1, x0:x1]
+    if roi is not None and img.ndim == 3 and img.shape[2] in _GRAY_CODES:
+        # Colour frame and a stance region: grey where it is used (FrameGray), the box a band wider.
+        pad = int(math.ceil(band_px))
+        h, w = img.shape[:2]
+        box = (max(0, roi[0] - pad), max(0, roi[1] - pad), min(w, roi[2] + pad), min(h, roi[3] + pad))
+        gray: GrayImage = FrameGray(img, box)
+        x0, y0, x1, y1 = roi
+        sub = gray.image[y0:y1, x0:x1]
+    else:
+        gray = to_gray(img)
+        x0, y0, x1, y1 = roi if roi is not None else (0, 0, gray.shape[1], gray.shape[0])
+        sub = gray[y0:y1, x0:x1]
     k = MERGE_POOL
     pool_offset = np.array([x0 + 0.5 * (k - 1), y0 + 0.5 * (k - 1)], np.float32)
     hub_pool = None if hub_px is None else ((hub_px[0] - pool_offset[0]) / k, (hub_px[1] - pool_offset[1]) / k)
@@ -583,7 +637,7 @@ def _row_medians(a: np.ndarray) -> np.ndarray:
     return 0.5 * (p[:, :h].max(axis=1) + p[:, h])
 
 
-def spoke_search(gray: np.ndarray, hub_px: tuple[float, float], separation_px: float, band_px: float,
+def spoke_search(gray: GrayImage, hub_px: tuple[float, float], separation_px: float, band_px: float,
                  period_px: float, rho_px: tuple[float, float], down_rad: float, half_range_rad: float,
                  min_modulation: float) -> Leg | None:
     """The stance leg found from its stripes alone: the leg is a spoke of the calibrated hub, so its two
@@ -718,7 +772,7 @@ def _line_fit(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
     return a, ym - a * xm
 
 
-def locate_side(gray: np.ndarray, side: Side, period_px: float, band_px: float, reach_px: float,
+def locate_side(gray: GrayImage, side: Side, period_px: float, band_px: float, reach_px: float,
                 settings: WheelLegSettings = DEFAULT_SETTINGS) -> bool:
     """Band edges, stripe end at the band centre, and the lowest visible band point (sub-pixel).
 
@@ -1206,7 +1260,7 @@ def measure(img: np.ndarray | None, cal: WheelLegCalibration | None, leg_angle_d
     return R.VisionResult(meth, max(0.0, raw), round(q, 3), None, extra=extra)
 
 
-def _locate_to_leg_end(gray: np.ndarray, sd: Side, cal: WheelLegCalibration, reach_px: float) -> bool:
+def _locate_to_leg_end(gray: GrayImage, sd: Side, cal: WheelLegCalibration, reach_px: float) -> bool:
     """locate_side past the side's contour by reach_px, and when no stripe end is found there, on to the
     calibrated leg end: merging can break a side's blob into pieces (its stripes' edges are sparse when
     they line up with the pixel grid), and the stripes go on past the piece that became the side."""
