@@ -132,6 +132,12 @@ def _med(a: np.ndarray) -> float:
     return float(np.partition(a, k)[k])
 
 
+def _row_means(a: np.ndarray) -> np.ndarray:
+    """a.mean(axis=1), the same sum and division (np.mean adds with np.add.reduce in a's dtype and
+    divides by the count), without np.mean's Python-level overhead on these short rows."""
+    return np.add.reduce(a, axis=1) / a.shape[1]
+
+
 def _wrap(a: float) -> float:
     return wrap_half(a, 2 * math.pi)
 
@@ -421,7 +427,7 @@ def _split_bands(gray: GrayImage, blob: Side, period_px: float, band_px: float,
     rho_end = top1 if win is None else max(top1, win[1] + win[2] + 2 * step)
     mod = _modulation(_axis_profile(gray, blob, lams, top0, rho_end, step), period_px, step, m)
     top = mod[:, :n_top]
-    lat = top[:, m:-m].mean(axis=1) if n_top > 2 * m + 2 else top.mean(axis=1)
+    lat = _row_means(top[:, m:-m] if n_top > 2 * m + 2 else top)
     if lat.size < 3:
         return []
     peak = float(lat.max())
@@ -442,7 +448,7 @@ def _split_bands(gray: GrayImage, blob: Side, period_px: float, band_px: float,
             return float(lams[a] + f * (lams[b] - lams[a]))
 
         e0, e1 = cross(i, i - 1), cross(j, j + 1)
-        band_mod = float(lat[i:j + 1].mean())
+        band_mod = float(_row_means(lat[None, i:j + 1])[0])
         if e1 - e0 >= max(2.0, 0.3 * band_px) and band_mod >= s.min_stripe_modulation:
             c = 0.5 * (e0 + e1)
             sd = Side(blob.p0 + c * blob.n, blob.d, blob.n, blob.rho_range,
@@ -460,7 +466,7 @@ def _split_bands(gray: GrayImage, blob: Side, period_px: float, band_px: float,
                 if j0 < 0 or j0 + nw > mod.shape[1]:
                     break
                 w = mod[rows, j0:j0 + nw]
-                cs.append(_band_edges(w[:, m:-m].mean(axis=1) if nw > 2 * m + 2 else w.mean(axis=1), lams[rows] - c))
+                cs.append(_band_edges(_row_means(w[:, m:-m] if nw > 2 * m + 2 else w), lams[rows] - c))
             if len(cs) < 2 or cs[0] is None or cs[1] is None:  # read off the blob's range: sample the band
                 cs = _band_centres(gray, sd, (ra, rb), half, period_px, band_px)
             if _reaim(sd, ra, rb, cs[0], cs[1]):
@@ -484,25 +490,28 @@ def _band_centres(gray: GrayImage, sd: Side, rho_cs: tuple[float, ...], half_len
     else:  # float rounding gave the stretches different lengths
         mods = [_modulation(_axis_profile(gray, sd, lams, r[0], r[-1] + 0.5 * step, step), period_px, step, m)
                 for r in rhos]
-    return [_band_edges(mod[:, m:-m].mean(axis=1) if mod.shape[1] > 2 * m + 2 else mod.mean(axis=1), lams)
+    return [_band_edges(_row_means(mod[:, m:-m] if mod.shape[1] > 2 * m + 2 else mod), lams)
             for mod in mods]
 
 
-def _band_edges(lat: np.ndarray, lams: np.ndarray) -> tuple[float, float] | None:
-    k = int(np.argmax(lat))
-    thr = 0.5 * float(lat[k])
+def _band_edges(lat_a: np.ndarray, lams_a: np.ndarray) -> tuple[float, float] | None:
+    # The walk on plain floats (lat is float32: 0.5 x a float32 is exact in float32, so the comparisons
+    # are the same as on the array's elements).
+    lat, lams = lat_a.tolist(), lams_a.tolist()
+    k = int(np.argmax(lat_a))
+    thr = 0.5 * lat[k]
     i0, i1 = k, k
     while i0 > 0 and lat[i0 - 1] >= thr:
         i0 -= 1
-    while i1 < lat.size - 1 and lat[i1 + 1] >= thr:
+    while i1 < len(lat) - 1 and lat[i1 + 1] >= thr:
         i1 += 1
-    if i0 == 0 or i1 == lat.size - 1:
+    if i0 == 0 or i1 == len(lat) - 1:
         return None
 
     def cross(a: int, b: int) -> float:
-        fa, fb = float(lat[a]), float(lat[b])
+        fa, fb = lat[a], lat[b]
         f = (fa - thr) / (fa - fb) if fa != fb else 0.5
-        return float(lams[a] + f * (lams[b] - lams[a]))
+        return lams[a] + f * (lams[b] - lams[a])
 
     e0, e1 = cross(i0, i0 - 1), cross(i1, i1 + 1)
     return 0.5 * (e0 + e1), e1 - e0
