@@ -387,8 +387,9 @@ def _blob_axis(cp: np.ndarray, scale: float, offset: np.ndarray, hub_px: tuple[f
     if long_ < s.min_side_length_px or short < 0.3 * band_px or short > 7.0 * band_px or long_ < 2.5 * short:
         return None
     c = cp.astype(np.float32) * scale + offset  # in full-resolution pixels
-    n = np.array([math.cos(theta), math.sin(theta)])
-    rl = (c.reshape(-1, 2) - p0) @ np.stack([d, n], axis=1)
+    ct, st = math.cos(theta), math.sin(theta)
+    n = np.array([ct, st])
+    rl = (c.reshape(-1, 2) - p0) @ np.array([[vx, ct], [vy, st]])  # columns d, n
     rho, lam = rl[:, 0], rl[:, 1]
     sd = Side(p0, d, n, (float(rho.min()), float(rho.max())), area, 0.0, c)
     sd.lat_edges = (float(lam.min()), float(lam.max()))
