@@ -9,9 +9,9 @@
 - vbds.ms_per_frame: VBDS on 800x600 frames vs a bare cv2.Canny on the same frames (ratio: the cost of
   the whole pipeline in Cannys); vbds.pi_class_frames_per_s: a profile-based estimate for a
   Raspberry-Pi-class board vs [WL] Table 5's 700 MHz ARM11 (1.31 frame/s).
-- rimmed.sinkage_mae_mm.<condition>, rimmed.tia_mae_deg.<condition>: normalized cuts vs the better of
-  Otsu and k-means on the same exported frames (both printed in the baseline column);
-  rimmed.ms_per_frame (320x240 working size) vs the issue's 50 ms.
+- rimmed.sinkage_mae_mm.<condition>, rimmed.tia_mae_deg.<condition> ([RW]'s conditions, and past-rim: 70-90 mm,
+  deeper than R - r): normalized cuts vs the better of Otsu and k-means on the same exported frames (both
+  printed in the baseline column); rimmed.ms_per_frame (320x240 working size) vs the issue's 50 ms.
 - tof.sinkage_mae_mm.<condition> vs 1 mm; slip.abs_err.<slip %> vs 0.015; slip.farneback_ms_per_frame
   (224x171) vs 10 ms.
 """
@@ -178,9 +178,12 @@ def rimmed_rows(n: int, work: Path, seed: int = 2) -> list[dict]:
 
     rows: list[dict] = []
     times: list[float] = []
-    for cond in CONDITIONS:
+    # [RW]'s conditions, and sinkage past the rim ([RW] §V: the boundary crosses the masked inner rim,
+    # R - r = 70 mm; only its parts on the tyre are used): normal light, 70-90 mm
+    cases = [(c, c, None) for c in CONDITIONS] + [("past-rim", "normal", {"sinkage_mean_mm": 80.0})]
+    for cond, look, drive in cases:
         d = work / f"rimmed_{cond}"
-        export("rimmed", cond, n, d, seed=seed, rate_hz=0.4)
+        export("rimmed", look, n, d, seed=seed, rate_hz=0.4, drive_kwargs=drive)
         side = json.loads((d / "truth.json").read_text())
         hm = np.array(side["camera"]["homography_wheel_mm_to_px"])
         # point pairs as a user measures them on a checkerboard on the wheel: x right = -X (simulator)

@@ -72,6 +72,28 @@ def test_ncut_beats_the_baselines_over_the_lighting_conditions():
         assert np.median(e["ncut"]) < np.median(e[base]), (e["ncut"], e[base])
 
 
+def test_sinkage_past_the_rim():
+    """[RW] §V: deeper than R - r (70 mm) the boundary crosses the masked inner rim; the line is fitted to its
+    parts on the tyre, the result says so (`past_rim`), and it stays within 3 mm where Otsu / k-means do not."""
+    cam = RimmedWheelCamera("normal", 3)  # a renderer seed the bench does not use
+    drive = RimmedDrive(sinkage_mean_mm=80.0)  # 70-90 mm
+    cals = {m: cal_for(cam, m) for m in RM.METHODS}
+    err = {m: [] for m in RM.METHODS}
+    for i in range(8):
+        fr = cam.render(drive.state(2.0 * i), i)
+        assert fr.truth.sinkage_mm > 70.0
+        for m, cal in cals.items():
+            r = RM.measure(fr.image, cal)
+            err[m].append(math.inf if r.sinkage_mm is None else abs(r.sinkage_mm - fr.truth.sinkage_mm))
+            if m == "ncut" and r.sinkage_mm is not None:
+                assert r.extra["past_rim"] is (r.sinkage_mm > 70.0), (r.sinkage_mm, r.extra)
+    e = np.array(err["ncut"])
+    ok = np.isfinite(e)  # a boundary that is not a line is refused, as in the other conditions (make bench)
+    assert ok.sum() >= 6 and np.mean(e[ok]) <= 3.0, e
+    for base in ("otsu", "kmeans"):
+        assert np.median(e) < np.median(err[base]), (e, err[base])
+
+
 def test_boundary_rows_refined_to_the_colour_step():
     """A blurred soil-tyre edge at a known sub-pixel row per column: points placed several rows off
     (as superpixel borders are) move to it; a texture edge of the opposite sign is not taken."""
