@@ -60,13 +60,10 @@ class LevelCalibration:
 
     @classmethod
     def load(cls, path: str | Path) -> LevelCalibration:
+        from host.json_file import read_json_file
+
         p = Path(path)
-        try:
-            doc = json.loads(p.read_text())
-        except OSError as e:
-            raise LevelFileError(f"{p}: cannot read: {e.strerror or e}") from None
-        except (UnicodeDecodeError, json.JSONDecodeError) as e:
-            raise LevelFileError(f"{p}: not JSON: {e}") from None
+        doc = read_json_file(p, "level calibration", LevelFileError)
         if not isinstance(doc, dict) or doc.get("format") != FORMAT:
             raise LevelFileError(f"{p}: not a level calibration (expected \"format\": \"{FORMAT}\")")
         nodes = doc.get("nodes")

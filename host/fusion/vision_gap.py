@@ -105,18 +105,9 @@ class VisionGapModel:
 
     @classmethod
     def load(cls, path: str | Path) -> VisionGapModel:
-        p = Path(path)
-        try:
-            text = p.read_text()
-        except OSError as e:
-            raise GapFileError(f"cannot read vision gap {p}: {e.strerror or e}") from None
-        try:
-            doc = json.loads(text)
-        except json.JSONDecodeError as e:
-            raise GapFileError(f"vision gap {p} is not JSON: line {e.lineno}: {e.msg}") from None
-        except RecursionError:
-            raise GapFileError(f"vision gap {p} is nested too deeply") from None
-        return cls.from_json(doc, str(p))
+        from host.json_file import read_json_file
+
+        return cls.from_json(read_json_file(path, "vision gap", GapFileError), str(path))
 
     def gain(self, theta_w_rad: float | None) -> float:
         """dζ_V/dζ at this leg angle (1 + g); beyond the table the end values hold; unknown θW: the mean gap."""

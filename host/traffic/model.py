@@ -10,7 +10,6 @@ the paper's coefficients; it is validated on load (`ModelError` with a one-line 
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -130,13 +129,10 @@ class EtaModel:
     def load(cls, path: Path, mass_kg: float | None = None, radius_m: float | None = None,
              kind: str = "empirical") -> EtaModel:
         """A calibrate-traffic MODEL.json; its wheel must match the configured one when one is given."""
+        from host.json_file import read_json_file
+
         path = Path(path)
-        try:
-            d = json.loads(path.read_text())
-        except OSError as e:
-            raise ModelError(f"{path}: cannot read: {e.strerror}") from None
-        except (json.JSONDecodeError, UnicodeDecodeError) as e:
-            raise ModelError(f"{path}: not JSON: {e}") from None
+        d = read_json_file(path, "traffic model", ModelError)
         if not isinstance(d, dict) or d.get("format") != MODEL_FORMAT:
             raise ModelError(f"{path}: not a traffic model (\"format\" must be \"{MODEL_FORMAT}\")")
 

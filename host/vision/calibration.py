@@ -27,16 +27,9 @@ class CalibrationError(ValueError):
 
 
 def load(path: str | Path) -> dict[str, Any]:
-    p = Path(path)
-    try:
-        text = p.read_text()
-    except OSError as e:
-        raise CalibrationError(f"cannot read calibration {p}: {e.strerror or e}") from None
-    try:
-        doc = json.loads(text)
-    except json.JSONDecodeError as e:
-        raise CalibrationError(f"calibration {p} is not JSON: line {e.lineno}: {e.msg}") from None
-    return check(doc, str(p))
+    from host.json_file import read_json_file
+
+    return check(read_json_file(path, "calibration", CalibrationError), str(path))
 
 
 def check(doc: Any, where: str = "calibration") -> dict[str, Any]:
