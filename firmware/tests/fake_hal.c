@@ -121,3 +121,17 @@ int fake_hal_next_frame(size_t *pos, ws_frame_t *out)
     }
     return 0;
 }
+
+ws_msg_status_t fake_hal_last_status(void)
+{
+    size_t pos = 0;
+    ws_frame_t f, last = {0};
+    while (fake_hal_next_frame(&pos, &f)) {
+        if (f.msg_id == WS_MSG_STATUS_ID) {
+            last = f;
+        }
+    }
+    ws_msg_status_t st;
+    ws_msg_status_unpack(&st, last.payload);
+    return st;
+}

@@ -3,6 +3,7 @@
 
 #include "hal.h"
 #include "ws_frame.h"
+#include "ws_messages.h"
 
 #define FAKE_FLASH_SECTOR_BYTES 1024u /* 4 slots per sector */
 
@@ -34,5 +35,7 @@ extern fake_hal_t fake_hal;
 void fake_hal_reset(void);
 /* Decode the next frame written to the link from byte offset *pos; 1 if one was found. */
 int fake_hal_next_frame(size_t *pos, ws_frame_t *out);
+/* The last STATUS written to the link (all fields 0 if there is none). */
+ws_msg_status_t fake_hal_last_status(void);
 
 #endif

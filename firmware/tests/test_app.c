@@ -359,16 +359,7 @@ static uint32_t rx_errors_in_next_status(void)
         hal_sample_t s = sample_at(app.now_us + 20000u);
         ws_app_step(&app, &s);
     }
-    size_t pos = 0;
-    ws_frame_t f, last = {0};
-    while (fake_hal_next_frame(&pos, &f)) {
-        if (f.msg_id == WS_MSG_STATUS_ID) {
-            last = f;
-        }
-    }
-    ws_msg_status_t st;
-    ws_msg_status_unpack(&st, last.payload);
-    return st.rx_errors;
+    return fake_hal_last_status().rx_errors;
 }
 
 WS_TEST(app_unusable_frames_are_rx_errors_saturating)
@@ -385,15 +376,7 @@ WS_TEST(app_unusable_frames_are_rx_errors_saturating)
         hal_sample_t s = sample_at(20000u * (k + 1u));
         ws_app_step(&app, &s);
     }
-    size_t pos = 0;
-    ws_frame_t f, last = {0};
-    while (fake_hal_next_frame(&pos, &f)) {
-        if (f.msg_id == WS_MSG_STATUS_ID) {
-            last = f;
-        }
-    }
-    ws_msg_status_t st;
-    ws_msg_status_unpack(&st, last.payload);
+    ws_msg_status_t st = fake_hal_last_status();
     WS_CHECK(st.rx_errors == 0xFFFFu && st.rx_frames == 0);
     app.rx.errors[WS_FRAME_ERR_CRC] = 100u;
     WS_CHECK(rx_errors_in_next_status() == 101u);

@@ -47,16 +47,7 @@ static ws_msg_status_t last_status(void)
     for (uint32_t k = 0; k < ws_config_defaults.status_period_steps; k++) {
         run_step();
     }
-    size_t pos = 0;
-    ws_frame_t f, last = {0};
-    while (fake_hal_next_frame(&pos, &f)) {
-        if (f.msg_id == WS_MSG_STATUS_ID) {
-            last = f;
-        }
-    }
-    ws_msg_status_t st;
-    ws_msg_status_unpack(&st, last.payload);
-    return st;
+    return fake_hal_last_status();
 }
 
 static float stored_leg_length(void)
