@@ -32,6 +32,17 @@ def require_file(path: Path, how: str) -> None:
         pytest.skip(f"{path} missing: {how}")
 
 
+def run_scenario_text(tmp: Path, toml: str, duration_s: float, *args, **kwargs) -> Path:
+    """Run a scenario given as TOML text on the posix firmware (written to tmp/s.toml); the run directory
+    (tmp/run). Further arguments go to hil_sim.tools.run.run_scenario."""
+    from hil_sim.tools.run import run_scenario
+
+    require_file(POSIX_FW, "run `make posix`")
+    (tmp / "s.toml").write_text(toml)
+    run_scenario(str(tmp / "s.toml"), tmp / "run", duration_s, *args, **kwargs)
+    return tmp / "run"
+
+
 @pytest.fixture
 def posix_fw() -> Path:
     require_file(POSIX_FW, "run `make posix`")

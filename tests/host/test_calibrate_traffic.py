@@ -40,14 +40,9 @@ slip = 0.2
 
 @pytest.fixture(scope="module")
 def tour_run(tmp_path_factory) -> Path:
-    from hil_sim.tools.run import run_scenario
-    from tests.conftest import POSIX_FW, require_file
+    from tests.conftest import run_scenario_text
 
-    require_file(POSIX_FW, "run `make posix`")
-    tmp = tmp_path_factory.mktemp("calib")
-    (tmp / "s.toml").write_text(TOUR)
-    run_scenario(str(tmp / "s.toml"), tmp / "run", 26.0)
-    return tmp / "run"
+    return run_scenario_text(tmp_path_factory.mktemp("calib"), TOUR, 26.0)
 
 
 def test_fit_reproduces_the_papers_relation(tour_run, tmp_path, capsys):

@@ -32,16 +32,9 @@ cross_slope_deg = 5
 @pytest.fixture(scope="module")
 def cross_run(tmp_path_factory) -> Path:
     from hil_sim.runner import SimOptions
-    from hil_sim.tools.run import run_scenario
-    from tests.conftest import POSIX_FW, require_file
+    from tests.conftest import run_scenario_text
 
-    require_file(POSIX_FW, "run `make posix`")
-    tmp = tmp_path_factory.mktemp("cross")
-    scen = tmp / "scenario.toml"
-    scen.write_text(CROSS)
-    out = tmp / "run"
-    run_scenario(str(scen), out, 9.0, SimOptions(), mcap=False)
-    return out
+    return run_scenario_text(tmp_path_factory.mktemp("cross"), CROSS, 9.0, SimOptions(), mcap=False)
 
 
 def _load(run: Path) -> tuple[list[dict], dict[int, dict]]:

@@ -31,14 +31,9 @@ soil = "SSC-3"
 @pytest.fixture(scope="module")
 def level_run(tmp_path_factory) -> Path:
     from hil_sim.runner import SimOptions
-    from hil_sim.tools.run import run_scenario
-    from tests.conftest import POSIX_FW, require_file
+    from tests.conftest import run_scenario_text
 
-    require_file(POSIX_FW, "run `make posix`")
-    tmp = tmp_path_factory.mktemp("level")
-    (tmp / "s.toml").write_text(LEVEL)
-    run_scenario(str(tmp / "s.toml"), tmp / "run", 14.0, SimOptions(seed=0), mcap=False)
-    return tmp / "run"
+    return run_scenario_text(tmp_path_factory.mktemp("level"), LEVEL, 14.0, SimOptions(seed=0), mcap=False)
 
 
 def _load(run: Path) -> tuple[list[dict], dict[tuple[int, int], dict]]:

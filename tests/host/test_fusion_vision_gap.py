@@ -36,14 +36,9 @@ sinkage_cv = 0.05
 @pytest.fixture(scope="module")
 def loose_camera_run(tmp_path_factory) -> Path:
     from hil_sim.runner import SimOptions
-    from hil_sim.tools.run import run_scenario
-    from tests.conftest import POSIX_FW, require_file
+    from tests.conftest import run_scenario_text
 
-    require_file(POSIX_FW, "run `make posix`")
-    tmp = tmp_path_factory.mktemp("gap")
-    (tmp / "s.toml").write_text(LOOSE)
-    run_scenario(str(tmp / "s.toml"), tmp / "run", 9.0, SimOptions(seed=7), camera="wheelleg:normal")
-    return tmp / "run"
+    return run_scenario_text(tmp_path_factory.mktemp("gap"), LOOSE, 9.0, SimOptions(seed=7), camera="wheelleg:normal")
 
 
 def _jsonl(p: Path) -> list[dict]:

@@ -39,13 +39,10 @@ NO_GATE = FusionNoise(vision_gate_p=1e-300)  # bound 1370: nothing a sinkage cam
 @pytest.fixture(scope="module")
 def step_run(tmp_path_factory) -> tuple[list[dict], dict[int, dict]]:
     from hil_sim.runner import SimOptions
-    from hil_sim.tools.run import run_scenario
-    from tests.conftest import POSIX_FW, require_file
+    from tests.conftest import run_scenario_text
 
-    require_file(POSIX_FW, "run `make posix`")
     tmp = tmp_path_factory.mktemp("gate")
-    (tmp / "s.toml").write_text(STEP)
-    run_scenario(str(tmp / "s.toml"), tmp / "run", 14.0, SimOptions(seed=5), mcap=False)
+    run_scenario_text(tmp, STEP, 14.0, SimOptions(seed=5), mcap=False)
     msgs = [json.loads(x) for x in (tmp / "run" / "messages.jsonl").read_text().splitlines() if x]
     with open(tmp / "run" / "truth.csv") as f:
         truth = {int(r["mcu_time_us"]): r for r in csv.DictReader(f) if int(r["node_id"]) == 1}

@@ -24,14 +24,9 @@ soil = "SSC-3"
 
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory) -> Path:
-    from hil_sim.tools.run import run_scenario
-    from tests.conftest import POSIX_FW, require_file
+    from tests.conftest import run_scenario_text
 
-    require_file(POSIX_FW, "run `make posix`")
-    tmp = tmp_path_factory.mktemp("outputs")
-    (tmp / "s.toml").write_text(RUN)
-    run_scenario(str(tmp / "s.toml"), tmp / "run", 8.0, foxglove_port=0)
-    return tmp / "run"
+    return run_scenario_text(tmp_path_factory.mktemp("outputs"), RUN, 8.0, foxglove_port=0)
 
 
 def _jsonl(p: Path) -> list[dict]:
