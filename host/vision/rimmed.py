@@ -563,8 +563,7 @@ def measure(img: np.ndarray | None, cal: RimmedCalibration | None, method: str |
     soil = MASKERS[meth](luv, refs, s, debug)
     pts = boundary_points(soil, tyre, rim)
     # the boundary is accepted or refused on the segmentation's own points (below); the line is then
-    # fitted to the points refined to the colour step (ncut)
-    fine = refine_rows(luv, pts, s.refine_band_px, refs) if meth == "ncut" and s.refine_band_px > 0 else None
+    # fitted to the points refined to the colour step (ncut), once it is accepted
     wheel_cols = np.nonzero(tyre.any(axis=0))[0]
     if debug is not None:
         vis = work.copy()
@@ -603,7 +602,8 @@ def measure(img: np.ndarray | None, cal: RimmedCalibration | None, method: str |
         # no step in colour across the line: the segmentation ran into the tyre, there is no boundary
         # on the tyre; the soil only touches the wheel (zero sinkage) when the line is near its bottom
         return R.VisionResult.refuse(meth, R.NO_WHEEL, f"no colour step across the boundary ({contrast:.1f})")
-    if fine is not None:
+    if meth == "ncut" and s.refine_band_px > 0:
+        fine = refine_rows(luv, pts, s.refine_band_px, refs)
         mm = cv2.perspectiveTransform(fine.reshape(-1, 1, 2), hinv).reshape(-1, 2)
         mm = mm[np.argsort(mm[:, 0])]
         a, b, keep = _robust_line(mm, s.inlier_mm)
@@ -638,8 +638,7 @@ def _bottom_is_tyre(luv: np.ndarray, h_work: np.ndarray, radius_mm: float,
     h, w = luv.shape[:2]
     if not (np.all(q >= 0) and np.all(q[:, 0] < w) and np.all(q[:, 1] < h)):
         return False
-    col = np.stack([cv2.remap(np.ascontiguousarray(luv[:, :, c]), q[:, 0:1].astype(np.float32),
-                              q[:, 1:2].astype(np.float32), cv2.INTER_LINEAR).ravel() for c in range(3)], axis=1)
+    col = cv2.remap(luv, q[:, 0:1].astype(np.float32), q[:, 1:2].astype(np.float32), cv2.INTER_LINEAR).reshape(-1, 3)
     d_soil = np.linalg.norm(col - refs[0], axis=1)
     d_tyre = np.linalg.norm(col - refs[1], axis=1)
     return float(np.mean(d_tyre < d_soil)) > 0.7
@@ -654,10 +653,9 @@ def _contrast_across(luv: np.ndarray, h_work: np.ndarray, a: float, b: float, x0
     side = []
     for sign in (1.0, -1.0):
         q = cv2.perspectiveTransform((pts + sign * offset_mm * n).reshape(-1, 1, 2), h_work).reshape(-1, 2)
-        vals = [cv2.remap(np.ascontiguousarray(luv[:, :, c]), q[:, 0:1].astype(np.float32),
-                          q[:, 1:2].astype(np.float32), cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).ravel()
-                for c in range(3)]
-        side.append(np.stack(vals, axis=1).mean(axis=0))
+        vals = cv2.remap(luv, q[:, 0:1].astype(np.float32), q[:, 1:2].astype(np.float32), cv2.INTER_LINEAR,
+                         borderMode=cv2.BORDER_REPLICATE).reshape(-1, 3)
+        side.append(vals.mean(axis=0))
     return float(np.linalg.norm(side[0] - side[1]))
 
 
