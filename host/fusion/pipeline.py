@@ -20,6 +20,7 @@ import heapq
 import logging
 import queue
 import time
+from collections import deque
 from collections.abc import Callable
 from pathlib import Path
 
@@ -33,6 +34,11 @@ from host.traffic.model import EtaModel
 from host.traffic.stage import TrafficStage
 
 log = logging.getLogger(__name__)
+
+# The live percentiles in daemon_stats.json are over the newest frames only: the lists had grown by a float per
+# STATE frame for the daemon's life (~8 M a day) and were sorted every second on the telemetry thread.
+# Whole-run figures: `wheelsink score` from the FUSED records' latency_ms.
+STATS_WINDOW_FRAMES = 30_000  # 5 min of two wheels at 50 Hz
 
 
 class EstimationPipeline:
@@ -52,8 +58,11 @@ class EstimationPipeline:
         self._node_key: dict[int, str] = {}
         self._vision: queue.SimpleQueue[dict] = queue.SimpleQueue()
         self._slip: dict[int, float] = {}
-        self.latency_ms: list[float] = []  # frame read -> fused estimate out
-        self.process_ms: list[float] = []  # this pipeline's own time per STATE frame (vision re-application included)
+        self.latency_ms: deque[float] = deque(maxlen=STATS_WINDOW_FRAMES)  # frame read -> fused estimate out
+        self.latency_n = 0
+        self.latency_max_ms: float | None = None
+        # this pipeline's own time per STATE frame (vision re-application included)
+        self.process_ms: deque[float] = deque(maxlen=STATS_WINDOW_FRAMES)
         self.vision_unmatched = 0
         # lockstep release (lockstep_vision): the vision stages' progress, the delay, the wait bound
         self._progress = None
@@ -176,6 +185,8 @@ class EstimationPipeline:
             if rx_perf_s is not None:
                 lat = (now - rx_perf_s) * 1e3
                 self.latency_ms.append(lat)
+                self.latency_n += 1
+                self.latency_max_ms = lat if self.latency_max_ms is None else max(self.latency_max_ms, lat)
                 out["latency_ms"] = round(lat, 4)
             self.latest.setdefault(key, {})["fused"] = out
             self.emit(out)
@@ -199,11 +210,10 @@ class EstimationPipeline:
             self.log = None
 
     def stats(self) -> dict:
-        def pct(values: list[float], p: float) -> float | None:
-            v = sorted(values)
+        def pct(v: list[float], p: float) -> float | None:  # v sorted
             return None if not v else round(v[min(len(v) - 1, int(p / 100 * len(v)))], 4)
 
-        lat = self.latency_ms
+        lat, proc = sorted(self.latency_ms), sorted(self.process_ms)
 
         return {"fusion": {k: f.stats() for k, f in self.fusion.items()},
                 "traffic": {k: t.counts for k, t in self.traffic.items()},
@@ -212,9 +222,9 @@ class EstimationPipeline:
                     "delay_s": self._delay_us / 1e6, "waits": self.vision_waits,
                     "waits_expired": self.vision_waits_expired,
                     "held": sum(len(q) for q in self._held.values())},
-                "latency_ms": {"p50": pct(lat, 50), "p99": pct(lat, 99), "max": max(lat) if lat else None,
-                               "n": len(lat)},
-                "process_ms": {"p50": pct(self.process_ms, 50), "p99": pct(self.process_ms, 99)},
+                "latency_ms": {"p50": pct(lat, 50), "p99": pct(lat, 99), "max": self.latency_max_ms,
+                               "n": self.latency_n, "window": len(lat)},
+                "process_ms": {"p50": pct(proc, 50), "p99": pct(proc, 99)},
                 "model": None if self.model is None else self.model.source,
                 "vision_gap": self.vision_gap_source,
                 "level": None if self.level is None else self.level.source}
