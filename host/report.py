@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import json
 import math
 import sys
 from pathlib import Path
@@ -28,15 +27,10 @@ class ReportError(ValueError):
     pass
 
 
-def _jsonl(p: Path) -> list[dict]:
-    out = []
-    if p.exists():
-        for line in p.read_text().splitlines():
-            try:
-                out.append(json.loads(line))
-            except json.JSONDecodeError:
-                continue  # a torn last line costs that line only
-    return out
+def _jsonl(path: Path) -> list[dict]:
+    from host.record.jsonl import read_jsonl
+
+    return read_jsonl(path)
 
 
 def _csv(p: Path) -> list[dict]:

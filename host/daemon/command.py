@@ -145,7 +145,11 @@ def _attach_vision(daemon, specs: list[str], out: Path | None, log_path: Path | 
     for i, spec in enumerate(specs):
         path, _, node_s = spec.partition("@")
         worker = daemon.cameras[i]
-        wheel = int(node_s) if node_s.isdigit() else i + 1
+        try:
+            wheel = int(node_s) if node_s else i + 1
+        except ValueError as e:
+            print(f"wheelsink daemon: --vision {spec!r}: {e}", file=sys.stderr)
+            return 2
 
         def stamp(fr, node=wheel, worker=worker):
             # a device's frames carry the host clock: through that wheel's clock map to its MCU time
@@ -155,8 +159,7 @@ def _attach_vision(daemon, specs: list[str], out: Path | None, log_path: Path | 
             return None if link is None else clock_map_stamp(link)(fr)
 
         try:
-            node = int(node_s) if node_s else i + 1
-            stages.add(worker.name, node, C.load(path), stamp, where=path)
+            stages.add(worker.name, wheel, C.load(path), stamp, where=path)
         except ValueError as e:  # a bad node number; CalibrationError is a ValueError too
             print(f"wheelsink daemon: --vision {spec!r}: {e}", file=sys.stderr)
             return 2

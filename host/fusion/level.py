@@ -140,19 +140,9 @@ def _read_messages(run_dir: Path) -> list[dict]:
     p = run_dir / "messages.jsonl"
     if not p.exists():
         raise ValueError(f"{run_dir}: no messages.jsonl (is this a daemon's run directory?)")
-    out = []
-    with open(p) as f:
-        for line in f:
-            line = line.strip()
-            if not line:
-                continue
-            try:
-                rec = json.loads(line)
-            except json.JSONDecodeError:
-                continue  # a line cut by a crash: the rest is still used
-            if isinstance(rec, dict):
-                out.append(rec)
-    return out
+    from host.record.jsonl import read_jsonl
+
+    return read_jsonl(p)  # a line cut by a crash costs that line only
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

@@ -167,3 +167,18 @@ class MessageLog(Stage):
 
     def stats(self) -> dict:
         return {"records": self.log.records, **self.log.stats()}
+
+
+def read_jsonl(path: Path) -> list[dict]:
+    """The records of a JSON-lines file ([] if there is none); a line that does not parse (a torn last line)
+    or is not an object costs that line only."""
+    out = []
+    if path.exists():
+        for line in path.read_text().splitlines():
+            try:
+                rec = json.loads(line)
+            except json.JSONDecodeError:
+                continue
+            if isinstance(rec, dict):
+                out.append(rec)
+    return out

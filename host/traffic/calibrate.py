@@ -51,14 +51,9 @@ class Cycle:
 
 
 def _jsonl(path: Path) -> list[dict]:
-    out = []
-    if path.exists():
-        for line in path.read_text().splitlines():
-            try:
-                out.append(json.loads(line))
-            except json.JSONDecodeError:
-                continue
-    return out
+    from host.record.jsonl import read_jsonl
+
+    return read_jsonl(path)
 
 
 def load_cycles(run_dir: Path, slip_limit: float = 0.05) -> tuple[list[Cycle], dict]:
