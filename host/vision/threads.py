@@ -11,18 +11,14 @@ from __future__ import annotations
 
 from typing import Any
 
-_limiter: Any = None
-
 
 def one_thread() -> Any:
     """Pin OpenCV and BLAS to one thread from now on, process-wide (idempotent).
 
     Returns threadpoolctl's limiter; `with one_thread(): ...` restores the previous BLAS limits on exit
     (OpenCV's stays at one)."""
-    global _limiter
     import cv2
     from threadpoolctl import threadpool_limits
 
     cv2.setNumThreads(1)
-    _limiter = threadpool_limits(1)
-    return _limiter
+    return threadpool_limits(1)

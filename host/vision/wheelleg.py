@@ -596,15 +596,13 @@ def detect(img: np.ndarray, period_px: float, band_px: float, hub_px: tuple[floa
         contours = []
         sides = []
         for cp in pooled_contours:
+            if keep_images:
+                contours.append(cp.astype(np.float32) * k + pool_offset)  # pooled pixel centres, full-res px
             # A blob whose long side reaches min_side_length_px has a closed 8-connected outline of at
             # least 2 x that / sqrt(2) points, and a leg side has an area of at least half a band width
             # times that: shorter or smaller contours (gravel, specks) cannot be leg sides.
             if len(cp) < min_points or cv2.contourArea(cp) < min_area:
-                if keep_images:
-                    contours.append(cp.astype(np.float32) * k + pool_offset)
                 continue
-            if keep_images:
-                contours.append(cp.astype(np.float32) * k + pool_offset)  # pooled pixel centres, full-res px
             blob = _blob_axis(cp, k, pool_offset, hub_px, band_px, settings, down_rad,
                               max_from_down_rad + math.radians(5))
             if blob is None:
