@@ -170,6 +170,19 @@ def _compiled_share(prof: cProfile.Profile) -> tuple[float, float]:
 
 
 # ----------------------------------------------------------------------------------- rimmed wheels
+def rimmed_dataset_calibration(side: dict, method: str):
+    """The rimmed calibration of an exported data set (its truth.json), from point pairs as a user measures
+    them on a checkerboard on the wheel (x right = -X of the simulator)."""
+    from host.vision import rimmed as RM
+
+    cam = side["camera"]
+    hm = np.array(cam["homography_wheel_mm_to_px"])
+    mm = np.array([[x, y] for x in (-90.0, -30.0, 30.0, 90.0) for y in (-70.0, 0.0, 70.0)])
+    q = np.column_stack([-mm[:, 0], mm[:, 1], np.ones(len(mm))]) @ hm.T
+    return RM.calibrate(method, (cam["width_px"], cam["height_px"]), cam["wheel_radius_mm"], cam["rim_radius_mm"],
+                        q[:, :2] / q[:, 2:3], mm)
+
+
 def rimmed_rows(n: int, work: Path, seed: int = 2) -> list[dict]:
     from hil_sim.cameras.export import export
     from hil_sim.cameras.rimmed import CONDITIONS
@@ -185,15 +198,9 @@ def rimmed_rows(n: int, work: Path, seed: int = 2) -> list[dict]:
         d = work / f"rimmed_{cond}"
         export("rimmed", look, n, d, seed=seed, rate_hz=0.4, drive_kwargs=drive)
         side = json.loads((d / "truth.json").read_text())
-        hm = np.array(side["camera"]["homography_wheel_mm_to_px"])
-        # point pairs as a user measures them on a checkerboard on the wheel: x right = -X (simulator)
-        mm = np.array([[x, y] for x in (-90.0, -30.0, 30.0, 90.0) for y in (-70.0, 0.0, 70.0)])
-        q = np.column_stack([-mm[:, 0], mm[:, 1], np.ones(len(mm))]) @ hm.T
-        px = q[:, :2] / q[:, 2:3]
         errs = {m: ([], [], 0) for m in RM.METHODS}
         for m in RM.METHODS:
-            cal = RM.calibrate(m, (side["camera"]["width_px"], side["camera"]["height_px"]),
-                               side["camera"]["wheel_radius_mm"], side["camera"]["rim_radius_mm"], px, mm)
+            cal = rimmed_dataset_calibration(side, m)
             es, ts, miss = [], [], 0
             for fr in side["frames"]:
                 img, _ = read_image(d / fr["image"])
@@ -280,12 +287,17 @@ def tof_rows(n: int, work: Path) -> list[dict]:
     return rows
 
 
-def vision_rows(quick: bool = False) -> list[dict]:
+def vision_rows(quick: bool = False, only: str | None = None, rimmed_seed: int = 2) -> list[dict]:
+    """All vision rows, or one group (`only`: wheelleg, rimmed, tof)."""
     with tempfile.TemporaryDirectory(prefix="wheelsink-bench-vision-") as tmp:
         work = Path(tmp)
-        rows = wheelleg_rows(6 if quick else 20)
-        rows += rimmed_rows(3 if quick else 10, work)
-        rows += tof_rows(6 if quick else 15, work)
+        rows = []
+        if only in (None, "wheelleg"):
+            rows += wheelleg_rows(6 if quick else 20)
+        if only in (None, "rimmed"):
+            rows += rimmed_rows(3 if quick else 10, work, rimmed_seed)
+        if only in (None, "tof"):
+            rows += tof_rows(6 if quick else 15, work)
     return rows
 
 
@@ -298,18 +310,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rimmed-seed", type=int, default=2,
                     help="data-set seed of the rimmed rows (default 2, the bench's)")
     a = ap.parse_args(argv)
-    if a.only is None and a.rimmed_seed == 2:
-        rows = vision_rows(a.quick)
-    else:
-        with tempfile.TemporaryDirectory(prefix="wheelsink-bench-vision-") as tmp:
-            work = Path(tmp)
-            rows = []
-            if a.only in (None, "wheelleg"):
-                rows += wheelleg_rows(6 if a.quick else 20)
-            if a.only in (None, "rimmed"):
-                rows += rimmed_rows(3 if a.quick else 10, work, a.rimmed_seed)
-            if a.only in (None, "tof"):
-                rows += tof_rows(6 if a.quick else 15, work)
+    rows = vision_rows(a.quick, a.only, a.rimmed_seed)
     for r in rows:
         print(json.dumps(r))
     return 0

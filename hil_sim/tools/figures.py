@@ -63,17 +63,14 @@ def vbds_figure(out: Path, work: Path) -> Path:
 
 def rimmed_figure(out: Path, work: Path) -> Path:
     from hil_sim.cameras.export import export
+    from hil_sim.tools.bench_vision import rimmed_dataset_calibration
     from host.vision import rimmed as RM
     from host.vision.image_checks import read_image
 
     d = work / "rimmed"
     export("rimmed", "self-shadow", 1, d, seed=2, rate_hz=0.4)
     side = json.loads((d / "truth.json").read_text())
-    hm = np.array(side["camera"]["homography_wheel_mm_to_px"])
-    mm = np.array([[x, y] for x in (-90.0, -30.0, 30.0, 90.0) for y in (-70.0, 0.0, 70.0)])
-    q = np.column_stack([-mm[:, 0], mm[:, 1], np.ones(len(mm))]) @ hm.T  # x right = -X (simulator)
-    cal = RM.calibrate("ncut", (side["camera"]["width_px"], side["camera"]["height_px"]),
-                       side["camera"]["wheel_radius_mm"], side["camera"]["rim_radius_mm"], q[:, :2] / q[:, 2:3], mm)
+    cal = rimmed_dataset_calibration(side, "ncut")
     img, _ = read_image(d / side["frames"][0]["image"])
     dbg: dict[str, np.ndarray] = {}
     r = RM.measure(img, cal, debug=dbg)
